@@ -1,0 +1,94 @@
+"""Where sequences live: one data root, resolved the same way by every executable.
+
+Order: an explicit ``--data-root``, else ``$VSLAM_WEATHER_DATA``, else
+``$XDG_DATA_HOME/vslam_weather_ros`` (``~/.local/share/vslam_weather_ros``).  A sequence is a
+folder ``<root>/<id>`` in the native format, or a rosbag2 directory / ``.mcap`` file named
+``<root>/<id>.mcap`` or ``<root>/<id>_bag``; the id is checked to be a plain name first, so it
+can never point outside the root.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import os
+from pathlib import Path
+
+from vslam_weather_ros.catalog import check_plain_name
+from vslam_weather_ros.errors import SequenceError
+
+ENV_DATA_ROOT = 'VSLAM_WEATHER_DATA'
+
+
+def default_data_root() -> Path:
+    env = os.environ.get(ENV_DATA_ROOT)
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get('XDG_DATA_HOME') or str(Path.home() / '.local' / 'share')
+    return Path(xdg) / 'vslam_weather_ros'
+
+
+def data_root(explicit: str | os.PathLike[str] | None = None) -> Path:
+    return Path(explicit).expanduser() if explicit else default_data_root()
+
+
+@dataclass(frozen=True)
+class LocatedSequence:
+    """A sequence found on disk: its id, where it is and in which form."""
+
+    id: str
+    path: Path
+    kind: str  # 'native' | 'bag'
+
+
+def _is_native(path: Path) -> bool:
+    return path.is_dir() and (path / 'airsim_rec.txt').is_file()
+
+
+def _is_bag(path: Path) -> bool:
+    return (path.is_file() and path.suffix == '.mcap') or (
+        path.is_dir() and (path / 'metadata.yaml').is_file())
+
+
+def candidates(root: Path, seq_id: str) -> list[Path]:
+    """The places a sequence id may live under a root, in the order they are tried."""
+    return [root / seq_id, root / f'{seq_id}.mcap', root / f'{seq_id}_bag', root / 'bags' / seq_id]
+
+
+def locate(seq_id: str, root: Path) -> LocatedSequence | None:
+    check_plain_name(seq_id)
+    for path in candidates(root, seq_id):
+        if _is_native(path):
+            return LocatedSequence(seq_id, path, 'native')
+        if _is_bag(path):
+            return LocatedSequence(seq_id, path, 'bag')
+    return None
+
+
+def list_local(root: Path) -> dict[str, LocatedSequence]:
+    """Every sequence present under the root, native folders and bags, by id."""
+    found: dict[str, LocatedSequence] = {}
+    if not root.is_dir():
+        return found
+    for entry in sorted(root.iterdir()):
+        if entry.name.startswith('.'):
+            continue  # temp folders of an unfinished write
+        if _is_native(entry):
+            found.setdefault(entry.name, LocatedSequence(entry.name, entry, 'native'))
+        elif _is_bag(entry):
+            name = entry.name.removesuffix('.mcap').removesuffix('_bag')
+            found.setdefault(name, LocatedSequence(name, entry, 'bag'))
+    return found
+
+
+def resolve_sequence(seq_id: str, root: Path) -> LocatedSequence:
+    """Find a sequence or explain, in one line, where we looked, what is there and how to get it."""
+    located = locate(seq_id, root)
+    if located is not None:
+        return located
+    present = sorted(list_local(root))
+    there = ', '.join(present[:8]) + (' ...' if len(present) > 8 else '') if present else 'nothing'
+    raise SequenceError(
+        f'sequence {seq_id!r} not found under {root} (looked for {seq_id}/, {seq_id}.mcap, '
+        f'{seq_id}_bag/); present: {there}; make it with '
+        f'`ros2 run vslam_weather_ros generate --seq {seq_id} --out {root}` '
+        f'or set --data-root / ${ENV_DATA_ROOT}')

@@ -1,0 +1,1 @@
+"""The ROS side of the package: message conversion and QoS profiles (imports rclpy/msgs)."""

@@ -13,3 +13,36 @@ def installed_executable(name: str) -> Path:
     path = Path(get_package_prefix('vslam_weather_ros')) / 'lib' / 'vslam_weather_ros' / name
     assert path.is_file() and os.access(path, os.X_OK), f'{path} is not an installed executable'
     return path
+
+
+def textured_image(height: int, width: int, seed: int) -> 'np.ndarray':
+    """Deterministic RGB noise: every pixel distinct enough that a lossy step would show."""
+    import numpy as np
+
+    return np.random.default_rng(seed).integers(0, 256, (height, width, 3), dtype=np.uint8)
+
+
+def make_native_sequence(path: Path, *, frames: int = 5, width: int = 64, height: int = 48,
+                         seed: int = 0, rate_hz: float = 30.0,
+                         epoch_ns: int = 1_700_000_000_000_000_000,
+                         sequence_id: str = 'test_seq', write_depth: bool = False) -> Path:
+    """A small native sequence written by the real writer: straight drive along +x (NED)."""
+    import numpy as np
+
+    from vslam_weather_ros.camera import StereoRig
+    from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter
+    from vslam_weather_ros.frames import Pose
+
+    rig = StereoRig.paper(width, height)
+    meta = SequenceMeta(sequence_id=sequence_id, world='urban', seed=seed, rig=rig,
+                        rate_hz=rate_hz, epoch_ns=epoch_ns)
+    step_ns = int(round(1e9 / rate_hz))
+    yaw = 0.1
+    with SequenceWriter(path, meta=meta, write_depth=write_depth) as writer:
+        for i in range(frames):
+            pose = Pose(np.array([0.5 * i, 0.01 * i, -0.02 * i]),
+                        np.array([np.cos(yaw * i / 2), 0.0, 0.0, np.sin(yaw * i / 2)]))
+            depth = np.full((height, width), 5.0 + i, np.float32) if write_depth else None
+            writer.write(epoch_ns + i * step_ns + (i % 3), textured_image(height, width, 2 * i),
+                         textured_image(height, width, 2 * i + 1), pose, depth, depth)
+    return path

@@ -1,0 +1,1 @@
+"""Core command-line tools (no rclpy): generate, export, evaluate, sweep."""

@@ -1,0 +1,147 @@
+"""``ros2 run vslam_weather_ros evaluate --gt ID|PATH --est FILE|BAG [--out DIR]``.
+
+Scores an estimated trajectory against a sequence's ground truth with the metrics of
+:mod:`vslam_weather_ros.evaluation.metrics`, prints a short summary and writes JSON, CSV and PNG
+plots.  A core CLI: no rclpy, so it also runs where ROS is not installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+import sys
+from typing import Sequence
+
+from vslam_weather_ros.errors import EvaluationError, VslamWeatherError
+from vslam_weather_ros.evaluation.metrics import EvaluationConfig, EvaluationResult, evaluate
+from vslam_weather_ros.evaluation.report import format_summary, write_report
+from vslam_weather_ros.evaluation.trajectory import load_trajectory, read_bag, Trajectory
+from vslam_weather_ros.topics import TOPICS
+
+PROG = 'evaluate'
+
+
+def strip_ros_args(argv: Sequence[str]) -> list[str]:
+    """Drop ``--ros-args ... [--]`` as ``rclpy.utilities.remove_ros_args`` does, without rclpy.
+
+    ``ros2 launch`` appends ``--ros-args -r __node:=...`` even to plain executables.
+    """
+    out: list[str] = []
+    inside = False
+    for arg in argv:
+        if arg == '--ros-args':
+            inside = True
+        elif inside and arg == '--':
+            inside = False
+        elif not inside:
+            out.append(arg)
+    return out
+
+
+def cli_argv(argv: Sequence[str] | None) -> list[str]:
+    """Program arguments without the program name and without ROS arguments."""
+    return strip_ros_args(list(sys.argv[1:] if argv is None else argv))
+
+
+def load_ground_truth(spec: str, *, data_root: str | None = None,
+                      topic: str = TOPICS.odom) -> Trajectory:
+    """``spec`` is a path (native folder, bag, TUM/CSV file) or a catalog id under the data root."""
+    path = Path(spec)
+    if path.exists():
+        if path.is_dir() and (path / 'metadata.yaml').is_file() or path.suffix == '.mcap':
+            return read_bag(path, topic)
+        return load_trajectory(path)
+    if '/' in spec or spec.startswith('.'):
+        raise EvaluationError(f'ground truth {spec}: no such file or folder')
+    from vslam_weather_ros.paths import data_root as resolve_root, resolve_sequence
+
+    located = resolve_sequence(spec, resolve_root(data_root))
+    if located.kind == 'bag':
+        return read_bag(located.path, topic)
+    return load_trajectory(located.path)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG, description='Score an estimated trajectory against ground truth '
+        '(paper metric, ATE, RPE, drift, coverage).')
+    parser.add_argument('--gt', required=True, metavar='ID|PATH',
+                        help='sequence id (under the data root), native sequence folder, bag, '
+                        'or TUM/CSV file')
+    parser.add_argument('--est', required=True, metavar='FILE|BAG',
+                        help='estimate: TUM file, CSV, rosbag2 folder or .mcap')
+    parser.add_argument('--topic', default=None,
+                        help='pose topic in an estimate bag (default: the only '
+                        'Odometry/PoseStamped topic)')
+    parser.add_argument('--gt-topic', default=TOPICS.odom,
+                        help='ground-truth topic when --gt is a bag (default %(default)s)')
+    parser.add_argument('--out', type=Path, default=None,
+                        help='folder for metrics.json, per_frame.csv and plots')
+    parser.add_argument('--data-root', default=None,
+                        help='where sequence ids are looked up ($VSLAM_WEATHER_DATA, XDG)')
+    parser.add_argument('--tolerance-ms', type=float, default=10.0,
+                        help='max stamp difference for association (default %(default)s ms)')
+    parser.add_argument('--offset-ms', type=float, default=0.0,
+                        help='added to the estimate stamps before association')
+    parser.add_argument('--rpe-deltas', default='1,10,100', metavar='M[,M...]',
+                        help='RPE path distances in metres (default %(default)s)')
+    parser.add_argument('--sim3', action='store_true',
+                        help='ATE with Sim(3) (scale-correcting) alignment, e.g. for monocular')
+    parser.add_argument('--crop', action='store_true',
+                        help='score only the ground truth within the estimate\'s time span')
+    parser.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    return parser
+
+
+def _config(args: argparse.Namespace, parser: argparse.ArgumentParser) -> EvaluationConfig:
+    try:
+        deltas = tuple(float(x) for x in args.rpe_deltas.split(',') if x.strip())
+    except ValueError:
+        parser.error(f'--rpe-deltas {args.rpe_deltas!r}: expected metres like 1,10,100')
+    if args.tolerance_ms < 0:
+        parser.error(f'--tolerance-ms {args.tolerance_ms}: must be >= 0')
+    try:
+        return EvaluationConfig(tolerance_ns=int(round(args.tolerance_ms * 1e6)),
+                                offset_ns=int(round(args.offset_ms * 1e6)), rpe_deltas_m=deltas,
+                                correct_scale=args.sim3, crop_to_estimate=args.crop)
+    except EvaluationError as err:
+        parser.error(str(err))
+    raise AssertionError('unreachable')
+
+
+@dataclass(frozen=True)
+class EvaluateRun:
+    result: EvaluationResult
+    files: dict[str, Path]
+
+
+def run(args: argparse.Namespace, config: EvaluationConfig) -> EvaluateRun:
+    gt = load_ground_truth(args.gt, data_root=args.data_root, topic=args.gt_topic)
+    est = load_trajectory(args.est, topic=args.topic)
+    result = evaluate(gt, est, config)
+    files: dict[str, Path] = {}
+    if args.out is not None:
+        files = write_report(args.out, result, title=f'{Path(args.gt).name} vs {Path(args.est).name}',
+                             extra={'ground_truth': args.gt, 'estimate': str(args.est)},
+                             plots=not args.no_plots)
+    return EvaluateRun(result, files)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(cli_argv(argv))
+    config = _config(args, parser)
+    try:
+        outcome = run(args, config)
+    except VslamWeatherError as err:
+        print(f'{PROG}: error: {err}', file=sys.stderr, flush=True)
+        return 1
+    print(format_summary(outcome.result), flush=True)
+    for kind, path in outcome.files.items():
+        print(f'wrote {kind}: {path}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

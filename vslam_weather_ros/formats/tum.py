@@ -1,0 +1,71 @@
+"""TUM trajectory files: ``timestamp tx ty tz qx qy qz qw``, one pose per line.
+
+The format evaluation tools (evo, the TUM benchmark scripts, ORB-SLAM3's ``CameraTrajectory``)
+share.  Stamps are seconds with all nine nanosecond digits (written from the integer, no float
+rounding); poses are REP-103: ``base`` = ``base_link`` in ``map`` (FLU, the ground-truth
+odometry the player publishes), ``left_optical`` = the left camera's optical frame in ``map``
+(what a camera-based SLAM system estimates, up to its own world frame).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from vslam_weather_ros.errors import SequenceError
+from vslam_weather_ros.frames import Pose
+
+POSES = ('base', 'left_optical')
+HEADER = '# timestamp tx ty tz qx qy qz qw'
+
+
+def stamp_text(stamp_ns: int) -> str:
+    """Integer nanoseconds -> ``sec.nnnnnnnnn`` (exact)."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return f'{sec}.{nsec:09d}'
+
+
+def pose_line(stamp_ns: int, pose: Pose) -> str:
+    x, y, z = (repr(float(v)) for v in pose.position)
+    w, qx, qy, qz = (repr(float(v)) for v in pose.quat_wxyz)
+    return f'{stamp_text(stamp_ns)} {x} {y} {z} {qx} {qy} {qz} {w}'
+
+
+def write_tum(path: str | os.PathLike[str], poses: Iterable[tuple[int, Pose]]) -> int:
+    """Write to a temp name and rename: a crash never leaves a half file. Returns the count."""
+    path = Path(path)
+    tmp = path.with_name(f'.{path.name}.partial-{os.getpid()}')
+    count = 0
+    try:
+        with open(tmp, 'w', newline='\n') as out:
+            out.write(HEADER + '\n')
+            for stamp_ns, pose in poses:
+                out.write(pose_line(stamp_ns, pose) + '\n')
+                count += 1
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return count
+
+
+def read_tum(path: str | os.PathLike[str]) -> Iterator[tuple[int, Pose]]:
+    """Parse a TUM file back (stamps to integer ns, quaternions to w-x-y-z)."""
+    path = Path(path)
+    for n, line in enumerate(path.read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith('#'):
+            continue
+        fields = line.split()
+        if len(fields) != 8:
+            raise SequenceError(f'{path}:{n}: expected 8 fields, got {len(fields)}')
+        sec, _, frac = fields[0].partition('.')
+        try:
+            stamp = int(sec) * 1_000_000_000 + int((frac + '000000000')[:9] or 0)
+            values = [float(v) for v in fields[1:]]
+        except ValueError as err:
+            raise SequenceError(f'{path}:{n}: not numeric ({err})') from err
+        yield stamp, Pose(np.array(values[:3]), np.array([values[6], *values[3:6]]))

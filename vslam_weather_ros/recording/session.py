@@ -1,0 +1,230 @@
+"""The recorder's core: serialized messages in, rosbag2 MCAP and/or a native folder out.
+
+The node only subscribes (raw) and calls :meth:`Recorder.on_message` with the bytes DDS
+delivered; everything else happens here, without rclpy, so it is tested and benchmarked the
+same way it runs.  MCAP stores the bytes untouched.  The native folder needs pixels and poses:
+images and odometry are decoded zero-copy with rosbags' CDR reader, assembled into stereo
+frames by stamp, odometry (REP-103 ``map`` -> ``base_link``) turned back into the AirSim NED car
+pose, and handed to the native writer (PNG encoding on its worker pool; each ``airsim_rec.txt``
+line only after both images are on disk).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.errors import RecorderError, VslamWeatherError
+from vslam_weather_ros.formats import bag as bagfmt
+from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter
+from vslam_weather_ros.frames import base_flu_to_body_ned
+from vslam_weather_ros.recording.assembler import StereoAssembler, StereoFrame
+from vslam_weather_ros.recording.stats import RecordingStats
+from vslam_weather_ros.topics import TOPICS, Topics
+
+FORMATS = ('mcap', 'native', 'both')
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """Where and how to record.
+
+    Attributes:
+        out: output name. ``mcap``: a rosbag2 directory at ``out``; ``native``: a sequence
+            folder at ``out``; ``both``: the folder at ``out`` and the bag at ``out_bag`` (the
+            names ``--seq`` finds under a data root).
+        fmt: ``mcap``, ``native`` or ``both``.
+        bag: chunking/compression of the bag.
+        png_level, workers: native PNG zlib level and encoder workers.
+        topics: which names carry the stereo images, infos and odometry (for native).
+        sequence_id: written into ``sequence.yaml`` and the bag's custom data.
+    """
+
+    out: Path
+    fmt: str = 'mcap'
+    bag: bagfmt.BagOptions = field(default_factory=bagfmt.BagOptions)
+    png_level: int = 1
+    workers: int = 2
+    topics: Topics = TOPICS
+    sequence_id: str = ''
+
+    def __post_init__(self) -> None:
+        if self.fmt not in FORMATS:
+            raise RecorderError(f'recorder format {self.fmt!r}: expected mcap, native or both')
+        if not str(self.out):
+            raise RecorderError('recorder needs an output name (--out NAME)')
+
+    @property
+    def bag_path(self) -> Path | None:
+        if self.fmt == 'mcap':
+            return Path(self.out)
+        if self.fmt == 'both':
+            return Path(self.out).with_name(Path(self.out).name + '_bag')
+        return None
+
+    @property
+    def native_path(self) -> Path | None:
+        return Path(self.out) if self.fmt in ('native', 'both') else None
+
+
+class Recorder:
+    """Open outputs, take messages, close with a summary; refuses existing outputs.
+
+    Call :meth:`add_topic` once per topic (with the QoS the publishers offer) before its
+    messages; :meth:`on_message` is cheap for MCAP (one append) and decodes only the topics the
+    native folder needs.
+    """
+
+    def __init__(self, config: RecorderConfig) -> None:
+        self.config = config
+        self.stats = RecordingStats()
+        self._assembler = StereoAssembler(self.stats)
+        self._bag: bagfmt.BagWriter | None = None
+        self._native: SequenceWriter | None = None
+        self._infos: dict[str, Any] = {}
+        self._types: dict[str, str] = {}
+        t = config.topics
+        self._image_topics = {t.left_image: 'left', t.right_image: 'right'}
+        self._info_topics = {t.left_info: 'left', t.right_info: 'right'}
+        self._closed = False
+        for path in (config.bag_path, config.native_path):
+            if path is not None and (path.exists() or path.is_symlink()):
+                raise RecorderError(f'output {path} exists already; not overwriting it '
+                                    f'(choose another --out)')
+        for path in (config.bag_path, config.native_path):
+            if path is not None:
+                _check_writable_parent(path)
+        if config.bag_path is not None:
+            custom = {'vslam_weather_ros.sequence_id': config.sequence_id} \
+                if config.sequence_id else None
+            self._bag = bagfmt.BagWriter(config.bag_path, options=config.bag,
+                                         custom_data=custom).open()
+
+    # ------------------------------------------------------------------ topics and messages
+    def add_topic(self, topic: str, msgtype: str,
+                  qos: Sequence[bagfmt.QosSpec] | bagfmt.QosSpec = ()) -> None:
+        bagfmt.check_type(msgtype, topic)
+        self._types[topic] = msgtype
+        if self._bag is not None and not self._bag.has_topic(topic):
+            self._bag.add_topic(topic, msgtype, qos)
+
+    def on_message(self, topic: str, data: bytes | memoryview, recv_ns: int) -> None:
+        """One message as delivered; ``recv_ns`` is the bag's log time (receive time)."""
+        if self._closed:
+            return
+        self.stats.arrived[topic] += 1
+        if self._bag is not None:
+            self._bag.write(topic, recv_ns, data)
+            self.stats.written[topic] += 1
+        if self.config.native_path is not None:
+            try:
+                self._to_native(topic, data)
+            except VslamWeatherError as err:
+                self.stats.drop(f'native: {err}')
+
+    def flush_if_due(self) -> None:
+        """Call now and then (a timer) so slow topics reach the disk without new messages."""
+        if self._bag is not None:
+            self._bag.flush_if_due()
+
+    def _to_native(self, topic: str, data: bytes | memoryview) -> None:
+        camera = self._image_topics.get(topic)
+        if camera is not None:
+            msg = bagfmt.deserialize(data, bagfmt.IMAGE)
+            stamp = msg.header.stamp.sec * bagfmt.NS_PER_S + msg.header.stamp.nanosec
+            self._write_frames(self._assembler.add_image(camera, stamp, bagfmt.image_rgb(msg)))
+        elif topic == self.config.topics.odom:
+            msg = bagfmt.deserialize(data, bagfmt.ODOMETRY)
+            stamp = msg.header.stamp.sec * bagfmt.NS_PER_S + msg.header.stamp.nanosec
+            body = base_flu_to_body_ned(bagfmt.odometry_pose(msg))
+            self._write_frames(self._assembler.add_pose(stamp, body))
+        elif topic in self._info_topics and self._info_topics[topic] not in self._infos:
+            self._infos[self._info_topics[topic]] = bagfmt.deserialize(data, bagfmt.CAMERA_INFO)
+
+    def add_frame(self, frame: StereoFrame) -> None:
+        """A frame decoded elsewhere (bag -> native export uses this path too)."""
+        self._write_frames([frame])
+
+    def _write_frames(self, frames: list[StereoFrame]) -> None:
+        for frame in frames:
+            writer = self._native or self._open_native(frame)
+            writer.write(frame.stamp_ns, frame.left_rgb, frame.right_rgb, frame.T_ned_body)
+            self.stats.frames_written += 1
+
+    def _rig(self, frame: StereoFrame) -> StereoRig:
+        height, width = frame.left_rgb.shape[:2]
+        if 'left' in self._infos and 'right' in self._infos:
+            rig = bagfmt.rig_from_camera_info(self._infos['left'], self._infos['right'])
+            if (rig.width, rig.height) == (width, height):
+                return rig
+        return StereoRig.paper(width, height)
+
+    def _open_native(self, frame: StereoFrame) -> SequenceWriter:
+        assert self.config.native_path is not None
+        meta = SequenceMeta(sequence_id=self.config.sequence_id or self.config.native_path.name,
+                            rig=self._rig(frame), epoch_ns=frame.stamp_ns,
+                            extra={'recorded_by': 'vslam_weather_ros recorder'})
+        try:
+            self._native = SequenceWriter(self.config.native_path, meta=meta,
+                                          png_level=self.config.png_level,
+                                          workers=self.config.workers, atomic=False)
+        except VslamWeatherError as err:
+            raise RecorderError(str(err)) from err
+        return self._native
+
+    # ---------------------------------------------------------------------------- closing
+    def close(self) -> RecordingStats:
+        """Finish both outputs (summary + metadata.yaml; every queued PNG); idempotent."""
+        if self._closed:
+            return self.stats
+        self._closed = True
+        self._assembler.finish()
+        errors: list[BaseException] = []
+        for close in (self._close_bag, self._close_native):
+            try:
+                close()
+            except BaseException as err:  # noqa: BLE001 - close the other output anyway
+                errors.append(err)
+        if errors:
+            raise errors[0]
+        return self.stats
+
+    def _close_bag(self) -> None:
+        if self._bag is not None:
+            self._bag.close()
+
+    def _close_native(self) -> None:
+        if self._native is not None:
+            self._native.close()
+
+    def abort(self) -> None:
+        """Stop after an error: keep what is complete on disk."""
+        self._closed = True
+        if self._bag is not None:
+            self._bag.abort()
+        if self._native is not None:
+            self._native.abort()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    @property
+    def outputs(self) -> list[Path]:
+        return [p for p in (self.config.bag_path, self.config.native_path) if p is not None]
+
+
+def _check_writable_parent(path: Path) -> None:
+    parent = path.parent
+    if not parent.is_dir():
+        raise RecorderError(f'cannot record to {path}: folder {parent} does not exist')
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RecorderError(f'cannot record to {path}: folder {parent} is not writable')

@@ -1,0 +1,1 @@
+"""MuJoCo simulation: procedural worlds, the car, stereo rendering and weather effects."""

@@ -1,0 +1,95 @@
+"""Numpy frustum and size culling of an ``mjvScene`` after ``mjv_updateScene``.
+
+MuJoCo draws every geom the scene holds; on a CPU rasteriser the cost is dominated by the draw
+call per geom, not by its triangles (see MUJOCO_FACTS).  The suburb has over a thousand geoms
+but a camera sees a fraction of them, and many of those are a few pixels wide.  Dropping geoms
+whose bounding sphere lies outside the view frustum or projects under ``min_px`` pixels halves
+the frame time without changing a pixel that matters.
+
+The scene's ``geoms`` array is a C array of 256-byte ``mjvGeom`` structs; a numpy structured
+view over it (offsets from ``mjvisualize.h``) reads positions and bounds of thousands of geoms
+in microseconds and compacts the kept ones in place.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import mujoco
+import numpy as np
+
+#: Offsets of the fields we read in ``struct mjvGeom`` (MuJoCo 3.x/4.x layout, 256 bytes).
+_GEOM_DTYPE = np.dtype({
+    'names': ['type', 'objtype', 'objid', 'size', 'pos', 'modelrbound'],
+    'formats': ['<i4', '<i4', '<i4', ('<f4', 3), ('<f4', 3), '<f4'],
+    'offsets': [0, 8, 12, 40, 52, 248],
+    'itemsize': 256,
+})
+
+
+def scene_geom_view(scene: mujoco.MjvScene) -> tuple[np.ndarray, np.ndarray]:
+    """(structured view, raw uint8 (maxgeom, 256) view) over ``scene.geoms``.
+
+    The views alias MuJoCo's memory and stay valid as long as ``scene`` lives.
+    """
+    first = scene.geoms[0]
+    size_addr = first.size.__array_interface__['data'][0]
+    base = size_addr - 40
+    stride = scene.geoms[1].size.__array_interface__['data'][0] - size_addr
+    if stride != _GEOM_DTYPE.itemsize:
+        raise RuntimeError(f'unexpected mjvGeom size {stride}; culling layout needs update')
+    buf = (ctypes.c_uint8 * (stride * scene.maxgeom)).from_address(base)
+    raw = np.ctypeslib.as_array(buf).reshape(scene.maxgeom, stride)
+    return raw.view(_GEOM_DTYPE).reshape(scene.maxgeom), raw
+
+
+class FrustumCuller:
+    """Drops scene geoms outside a pinhole camera's frustum or smaller than ``min_px``.
+
+    Geoms without a model bounding radius (planes, decor) are always kept.
+    """
+
+    def __init__(self, scene: mujoco.MjvScene, *, width: int, height: int, fx: float,
+                 fy: float, far_m: float, min_px: float = 2.0) -> None:
+        self._scene = scene
+        self._geoms, self._raw = scene_geom_view(scene)
+        self._tan_x = (width / 2.0) / fx
+        self._tan_y = (height / 2.0) / fy
+        self._sec_x = float(np.sqrt(1.0 + self._tan_x ** 2))
+        self._sec_y = float(np.sqrt(1.0 + self._tan_y ** 2))
+        self._fy = fy
+        self._far = far_m
+        self._min_px = min_px
+
+    def cull(self, cam_pos: np.ndarray, cam_xmat: np.ndarray) -> int:
+        """Compact the scene to the visible geoms; returns how many were dropped.
+
+        Args:
+            cam_pos: camera position in the world (3,).
+            cam_xmat: camera orientation, 3x3 with columns = camera x, y, z axes in the world
+                (MuJoCo cameras look along -z, y up).
+        """
+        n = self._scene.ngeom
+        if n == 0:
+            return 0
+        g = self._geoms[:n]
+        rb = g['modelrbound']
+        rel = g['pos'] - cam_pos.astype(np.float32)
+        pc = rel @ cam_xmat.astype(np.float32)
+        depth = -pc[:, 2]
+        dist = np.sqrt(np.einsum('ij,ij->i', pc, pc))
+        visible = (
+            (depth > -rb)
+            & (depth - rb < self._far)
+            & (np.abs(pc[:, 0]) <= depth * self._tan_x + rb * self._sec_x)
+            & (np.abs(pc[:, 1]) <= depth * self._tan_y + rb * self._sec_y)
+            & ((rb * self._fy >= self._min_px * dist) | (dist <= rb))
+        )
+        keep = visible | (rb <= 0.0)
+        kept = int(np.count_nonzero(keep))
+        if kept == n:
+            return 0
+        idx = np.flatnonzero(keep)
+        self._raw[:kept] = self._raw[idx]
+        self._scene.ngeom = kept
+        return n - kept

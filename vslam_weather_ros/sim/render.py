@@ -1,0 +1,257 @@
+"""Stereo RGB + metric depth from MuJoCo, one render pass per camera, buffers reused.
+
+Why not ``mujoco.Renderer``: it renders colour and depth in separate passes, allocates per
+frame and gives no place to cull geoms or to add particles between ``mjv_updateScene`` and
+``mjr_render``.  This renderer drives the low-level API (``GLContext``, ``MjrContext``,
+``mjr_render``, ``mjr_readPixels``) itself:
+
+1. ``mjv_updateScene`` for the camera;
+2. frustum/size culling of the scene geoms (:mod:`vslam_weather_ros.sim.culling`);
+3. scene hooks add their geoms (rain, snow, leaves: both cameras see the same 3-D particles);
+4. ``mjr_render`` and one ``mjr_readPixels`` reading colour and depth together;
+5. vertical flip (OpenGL rows start at the bottom), reversed-Z depth -> metres;
+6. image hooks (fog, dust) modify RGB in place using the metric depth.
+
+Depth convention: ``*_depth_m`` is **planar depth** (z along the optical axis, metres), the
+quantity stereo disparity is a function of (d = fx * B / z); the sky is ``+inf``.  Range along
+the ray, if needed, is ``z * sqrt(1 + ((u - cx) / fx)**2 + ((v - cy) / fy)**2)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Protocol, Sequence
+
+import mujoco
+import numpy as np
+
+from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.errors import SceneError
+from vslam_weather_ros.frames import matrix_to_quat
+from vslam_weather_ros.sim.culling import FrustumCuller
+
+DEFAULT_CAMERAS: tuple[str, str] = ('left_camera', 'right_camera')
+
+#: Rotation of a MuJoCo camera (x right, y up, looking along -z) in a FLU body frame.
+R_FLU_MJCAM = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+class SceneHook(Protocol):
+    """Adds geoms to the scene of one camera after ``mjv_updateScene`` (and culling)."""
+
+    def add_geoms(self, scene: mujoco.MjvScene, camera: str, data: mujoco.MjData) -> None:
+        ...
+
+
+class ImageHook(Protocol):
+    """Modifies one camera's RGB image in place, given its planar depth in metres."""
+
+    def apply(self, rgb: np.ndarray, depth_m: np.ndarray, camera: str) -> None:
+        ...
+
+
+@dataclass
+class StereoFrameBuffers:
+    """One stereo frame: RGB uint8 (H, W, 3), row 0 = top; planar depth float32 (H, W) m."""
+
+    left_rgb: np.ndarray
+    right_rgb: np.ndarray
+    left_depth_m: np.ndarray
+    right_depth_m: np.ndarray
+
+    @classmethod
+    def allocate(cls, width: int, height: int) -> StereoFrameBuffers:
+        return cls(np.zeros((height, width, 3), np.uint8), np.zeros((height, width, 3), np.uint8),
+                   np.zeros((height, width), np.float32), np.zeros((height, width), np.float32))
+
+    def rgb(self, index: int) -> np.ndarray:
+        return self.left_rgb if index == 0 else self.right_rgb
+
+    def depth(self, index: int) -> np.ndarray:
+        return self.left_depth_m if index == 0 else self.right_depth_m
+
+
+def add_stereo_cameras(body: mujoco.MjsBody, rig: StereoRig,
+                       names: Sequence[str] = DEFAULT_CAMERAS) -> None:
+    """Add the rig's two cameras to a FLU body (x forward, y left, z up) of an MjSpec.
+
+    Mount positions come from ``rig.mount_ned`` (body NED) converted to FLU; the cameras look
+    along the body's +x with image rows going down, which in MuJoCo's camera convention
+    (looking along -z, y up) is the rotation :data:`R_FLU_MJCAM`.
+    """
+    quat = matrix_to_quat(R_FLU_MJCAM)
+    for cam, name in zip(('left', 'right'), names):
+        pos_ned = rig.mount_ned(cam)
+        pos_flu = [float(pos_ned[0]), float(-pos_ned[1]), float(-pos_ned[2])]
+        body.add_camera(name=name, pos=pos_flu, quat=list(quat), fovy=rig.fovy_deg,
+                        resolution=[rig.width, rig.height])
+
+
+def depth_constants(model: mujoco.MjModel) -> tuple[np.float32, np.float32, float]:
+    """(C, D, far_m) of MuJoCo's reversed-Z depth: planar z = D / (b + C), float32."""
+    extent = model.stat.extent
+    near = np.float32(model.vis.map.znear * extent)
+    far = np.float32(model.vis.map.zfar * extent)
+    c = -(far + near) / (far - near)
+    d = -(np.float32(2) * far * near) / (far - near)
+    return np.float32(-0.5 * c - 0.5), np.float32(-0.5 * d), float(far)
+
+
+class StereoRenderer:
+    """Renders both cameras of a stereo rig into reusable buffers.
+
+    Args:
+        model: compiled model holding the two cameras.
+        rig: resolution and intrinsics; camera ``fovy`` in the model must match it.
+        cameras: names of the left and right cameras in the model.
+        scene_hooks: called per camera after culling, before drawing.
+        image_hooks: called per camera on the final RGB, with its depth.
+        cull: frustum/size culling on (the output differs only by geoms under ``min_px``).
+        min_px: projected diameter/2 under which a geom is dropped.
+        sky_depth_m: depth beyond which a pixel is sky (``+inf``); default 0.6 * far.
+        max_geom: scene capacity (model geoms + hook geoms).
+
+    Raises:
+        SceneError: missing camera, fovy mismatch or no OpenGL context.
+    """
+
+    def __init__(self, model: mujoco.MjModel, rig: StereoRig,
+                 cameras: Sequence[str] = DEFAULT_CAMERAS, *,
+                 scene_hooks: Sequence[SceneHook] = (), image_hooks: Sequence[ImageHook] = (),
+                 cull: bool = True, min_px: float = 2.0, sky_depth_m: float | None = None,
+                 max_geom: int | None = None) -> None:
+        self.model = model
+        self.rig = rig
+        self.width, self.height = rig.width, rig.height
+        self.camera_names = tuple(cameras)
+        if len(self.camera_names) != 2:
+            raise SceneError(f'StereoRenderer needs two camera names, got {self.camera_names}')
+        self.scene_hooks = list(scene_hooks)
+        self.image_hooks = list(image_hooks)
+        self._cam_ids = []
+        for name in self.camera_names:
+            cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+            if cid < 0:
+                known = [model.camera(i).name for i in range(model.ncam)]
+                raise SceneError(f'camera {name!r} not in the model (cameras: {known})')
+            fovy = float(model.cam_fovy[cid])
+            if abs(fovy - rig.fovy_deg) > 1e-3:
+                raise SceneError(
+                    f'camera {name!r} has fovy {fovy:.4f} deg but the rig needs '
+                    f'{rig.fovy_deg:.4f} deg ({rig.width}x{rig.height}, fy={rig.fy})')
+            self._cam_ids.append(cid)
+        # The offscreen buffer is read when the MjrContext is made: grow it on the model.
+        if model.vis.global_.offwidth < self.width:
+            model.vis.global_.offwidth = self.width
+        if model.vis.global_.offheight < self.height:
+            model.vis.global_.offheight = self.height
+        self._C, self._D, far = depth_constants(model)
+        self.sky_depth_m = float(sky_depth_m if sky_depth_m is not None else 0.6 * far)
+        self._gl = None
+        self._ctx = None
+        try:
+            self._gl = mujoco.GLContext(self.width, self.height)
+            self._gl.make_current()
+            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        except Exception as err:  # noqa: BLE001 - any GL failure means no rendering
+            self.close()
+            raise SceneError(
+                f'cannot create an OpenGL context for rendering ({err}); '
+                f'set MUJOCO_GL=egl (or osmesa) and check the GPU/Mesa drivers') from err
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        if self._ctx.offWidth < self.width or self._ctx.offHeight < self.height:
+            raise SceneError(
+                f'offscreen buffer {self._ctx.offWidth}x{self._ctx.offHeight} is smaller than '
+                f'{self.width}x{self.height}; add <visual><global offwidth="{self.width}" '
+                f'offheight="{self.height}"/></visual> (world.set_offscreen_size)')
+        self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
+        self._scene = mujoco.MjvScene(model, maxgeom=max_geom or model.ngeom + 4096)
+        self._option = mujoco.MjvOption()
+        self._cams = []
+        for cid in self._cam_ids:
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            cam.fixedcamid = cid
+            self._cams.append(cam)
+        self._culler = (FrustumCuller(self._scene, width=self.width, height=self.height,
+                                      fx=rig.fx, fy=rig.fy, far_m=self.sky_depth_m,
+                                      min_px=min_px) if cull else None)
+        # Raw (bottom-up) readback buffers, reused every frame.
+        self._raw_rgb = np.zeros((self.height, self.width, 3), np.uint8)
+        self._raw_depth = np.zeros((self.height, self.width), np.float32)
+        self._sky_mask = np.zeros((self.height, self.width), bool)
+        self.culled_last = [0, 0]
+
+    @property
+    def scene(self) -> mujoco.MjvScene:
+        return self._scene
+
+    def render(self, data: mujoco.MjData,
+               out: StereoFrameBuffers | None = None) -> StereoFrameBuffers:
+        """Render both cameras at the state in ``data`` (kinematics must be current).
+
+        ``out`` is filled in place when given (no allocation); otherwise new buffers are made.
+        """
+        if self._ctx is None:
+            raise SceneError('StereoRenderer.render() called after close()')
+        if out is None:
+            out = StereoFrameBuffers.allocate(self.width, self.height)
+        self._gl.make_current()
+        for index, (name, cam, cid) in enumerate(zip(self.camera_names, self._cams,
+                                                     self._cam_ids)):
+            rgb = out.rgb(index)
+            depth = out.depth(index)
+            self._render_one(data, cam, cid, name, rgb, depth, index)
+        return out
+
+    def _render_one(self, data: mujoco.MjData, cam: mujoco.MjvCamera, cid: int, name: str,
+                    rgb: np.ndarray, depth: np.ndarray, index: int) -> None:
+        mujoco.mjv_updateScene(self.model, data, self._option, None, cam,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        if self._culler is not None:
+            self.culled_last[index] = self._culler.cull(
+                data.cam_xpos[cid], data.cam_xmat[cid].reshape(3, 3))
+        for hook in self.scene_hooks:
+            hook.add_geoms(self._scene, name, data)
+        mujoco.mjr_render(self._rect, self._scene, self._ctx)
+        mujoco.mjr_readPixels(self._raw_rgb, self._raw_depth, self._rect, self._ctx)
+        np.copyto(rgb, self._raw_rgb[::-1])
+        # Reversed-Z: b = 1 at near, 0 at far; planar z = D / (b + C), computed in float32.
+        flipped = self._raw_depth[::-1]
+        np.add(flipped, self._C, out=depth)
+        np.divide(self._D, depth, out=depth)
+        np.greater(depth, self.sky_depth_m, out=self._sky_mask)
+        depth[self._sky_mask] = np.inf
+        for hook in self.image_hooks:
+            hook.apply(rgb, depth, name)
+
+    def close(self) -> None:
+        """Free the GL resources (idempotent)."""
+        if self._ctx is not None:
+            self._ctx.free()
+            self._ctx = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None
+
+    def __enter__(self) -> StereoRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # pragma: no cover - best effort at interpreter exit
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def yaw_pitch_quat(yaw_rad: float, pitch_rad: float = 0.0) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a FLU body: yaw about z (left-positive), then pitch about y
+    (positive = nose down); handy for placing a free camera rig in tests and tools."""
+    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+    return np.array([cy * cp, -sy * sp, cy * sp, sy * cp])

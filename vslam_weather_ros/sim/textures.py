@@ -1,0 +1,207 @@
+"""Procedural, seeded textures (uint8 RGB, H x W x 3): nothing is downloaded.
+
+Visual SLAM lives on texture: ORB needs corners at several scales, stereo matching needs
+non-repeating detail.  Every texture here is a sum of periodic 1/f noise (built in the Fourier
+domain, so it tiles seamlessly when MuJoCo repeats it) plus a few hand-placed structures
+(windows, slabs, tiles, lane markings).  All randomness comes from the ``rng`` passed in, so the
+same seed gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+Color = tuple[float, float, float]
+
+
+def fbm(rng: np.random.Generator, size: int, *, beta: float = 2.0, low_cut: float = 1.0,
+        ) -> np.ndarray:
+    """Periodic fractal noise in [0, 1], shape (size, size), float32.
+
+    Power spectrum ~ 1/f**beta: beta 2 is natural-looking (clouds, soil), lower is grainier.
+    Built by inverse FFT of random phases, hence seamless when tiled.
+    """
+    fy = np.fft.fftfreq(size)[:, None] * size
+    fx = np.fft.rfftfreq(size)[None, :] * size
+    freq = np.sqrt(fx * fx + fy * fy)
+    amp = np.where(freq >= low_cut, np.maximum(freq, 1e-6) ** (-beta / 2.0), 0.0)
+    phase = rng.uniform(0.0, 2.0 * np.pi, amp.shape)
+    spec = amp * np.exp(1j * phase) * rng.rayleigh(1.0, amp.shape)
+    field = np.fft.irfft2(spec, s=(size, size))
+    field -= field.min()
+    peak = field.max()
+    return (field / peak if peak > 0 else field).astype(np.float32)
+
+
+def colorize(base: Color, field: np.ndarray, contrast: float) -> np.ndarray:
+    """Float RGB image: ``base`` (0..1) modulated by ``field`` (0..1) with +-contrast."""
+    scale = 1.0 + contrast * (2.0 * field[..., None] - 1.0)
+    return np.asarray(base, np.float32)[None, None, :] * scale
+
+
+def to_uint8(img: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
+
+
+def mix(a: np.ndarray, b: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Per-pixel blend a*(1-w) + b*w, w (H, W) in [0, 1]."""
+    w = weight[..., None]
+    return a * (1.0 - w) + b * w
+
+
+def smoothstep(edge0: float, edge1: float, x: np.ndarray) -> np.ndarray:
+    t = np.clip((x - edge0) / (edge1 - edge0), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def speckle(rng: np.random.Generator, size: int, density: float) -> np.ndarray:
+    """Sparse bright/dark dots in [-1, 1] (gravel, pebbles): strong ORB corners."""
+    out = np.zeros((size, size), np.float32)
+    count = int(density * size * size)
+    ys = rng.integers(0, size, count)
+    xs = rng.integers(0, size, count)
+    out[ys, xs] = rng.uniform(-1.0, 1.0, count).astype(np.float32)
+    # 2x2 dots survive mip-mapping a little longer than single texels.
+    return np.maximum(out, np.roll(out, 1, 0)) + np.minimum(out, np.roll(out, 1, 1))
+
+
+def asphalt(rng: np.random.Generator, size: int = 512) -> np.ndarray:
+    """Dark grey asphalt with aggregate grain and patches (float RGB)."""
+    img = colorize((0.30, 0.30, 0.31), fbm(rng, size, beta=2.2), 0.25)
+    img *= 1.0 + 0.18 * (2.0 * fbm(rng, size, beta=0.6)[..., None] - 1.0)
+    img += 0.12 * speckle(rng, size, 0.02)[..., None]
+    return img
+
+
+def grass(rng: np.random.Generator, size: int = 512) -> np.ndarray:
+    """Lawn/field grass: green with yellow-brown patches and blade-scale grain."""
+    base = colorize((0.24, 0.42, 0.14), fbm(rng, size, beta=2.4), 0.35)
+    dry = colorize((0.45, 0.42, 0.22), fbm(rng, size, beta=2.0), 0.2)
+    img = mix(base, dry, smoothstep(0.55, 0.8, fbm(rng, size, beta=2.6)))
+    img *= 1.0 + 0.3 * (2.0 * fbm(rng, size, beta=0.4)[..., None] - 1.0)
+    return img
+
+
+def concrete(rng: np.random.Generator, size: int = 256, slab_px: int = 64) -> np.ndarray:
+    """Sidewalk: light concrete slabs with dark joints."""
+    img = colorize((0.62, 0.61, 0.58), fbm(rng, size, beta=1.6), 0.18)
+    joints = np.zeros((size, size), bool)
+    joints[::slab_px, :] = True
+    joints[:, ::slab_px] = True
+    img[joints] *= 0.55
+    img += 0.06 * speckle(rng, size, 0.01)[..., None]
+    return img
+
+
+def road(rng: np.random.Generator, *, size: int = 512, width_m: float = 10.0,
+         length_m: float = 20.0) -> np.ndarray:
+    """Two-lane road strip: asphalt, white edge lines, dashed yellow centre line.
+
+    The image's columns run across the road (``width_m``) and rows along it (``length_m``),
+    one full dash period per image so the texture repeats seamlessly along a leg.
+    """
+    img = asphalt(rng, size)
+    u = (np.arange(size) + 0.5) / size * width_m - width_m / 2.0  # across, metres
+    v = (np.arange(size) + 0.5) / size * length_m                 # along, metres
+    edge = (np.abs(np.abs(u) - (width_m / 2.0 - 0.6)) < 0.08)
+    centre = (np.abs(u) < 0.08)[None, :] & ((v % 10.0) < 4.0)[:, None]
+    wear = 0.85 + 0.15 * fbm(rng, size, beta=1.2)[..., None]
+    img[:, edge] = (np.array([0.85, 0.85, 0.82]) * wear[:, edge])
+    img[centre] = np.array([0.86, 0.70, 0.18]) * wear[centre]
+    return img
+
+
+def facade(rng: np.random.Generator, wall: Color, *, size: int = 256, floors: int = 2,
+           columns: int = 3, trim: Color = (0.92, 0.92, 0.9)) -> np.ndarray:
+    """House wall with a grid of framed windows (each face of a box gets one copy)."""
+    img = colorize(wall, fbm(rng, size, beta=1.8), 0.12)
+    img *= 1.0 + 0.08 * (2.0 * fbm(rng, size, beta=0.5)[..., None] - 1.0)
+    # Horizontal siding lines.
+    img[::8, :] *= 0.88
+    glass = colorize((0.22, 0.28, 0.36), fbm(rng, size, beta=2.0), 0.45)
+    cell_h = size // floors
+    cell_w = size // columns
+    for f in range(floors):
+        for c in range(columns):
+            if rng.uniform() < 0.12:
+                continue
+            h = int(cell_h * rng.uniform(0.42, 0.55))
+            w = int(cell_w * rng.uniform(0.45, 0.6))
+            y0 = f * cell_h + (cell_h - h) // 2
+            x0 = c * cell_w + (cell_w - w) // 2
+            img[y0 - 4:y0 + h + 4, x0 - 4:x0 + w + 4] = trim
+            img[y0:y0 + h, x0:x0 + w] = glass[y0:y0 + h, x0:x0 + w]
+            # Muntins: a cross in each window.
+            img[y0 + h // 2 - 1:y0 + h // 2 + 1, x0:x0 + w] = trim
+            img[y0:y0 + h, x0 + w // 2 - 1:x0 + w // 2 + 1] = trim
+    return img
+
+
+def roof_tiles(rng: np.random.Generator, color: Color, size: int = 256) -> np.ndarray:
+    """Shingle rows with staggered joints."""
+    img = colorize(color, fbm(rng, size, beta=1.5), 0.25)
+    row = 16
+    for y in range(0, size, row):
+        img[y:y + 2, :] *= 0.6
+        offset = (y // row % 2) * 12
+        img[y:y + row, offset::24] *= 0.75
+    return img
+
+
+def bark(rng: np.random.Generator, size: int = 128) -> np.ndarray:
+    noise = fbm(rng, size, beta=1.2)
+    streaks = np.repeat(fbm(rng, size, beta=1.0)[:1, :], size, axis=0)
+    return colorize((0.33, 0.24, 0.16), 0.5 * noise + 0.5 * streaks, 0.45)
+
+
+def foliage(rng: np.random.Generator, color: Color, size: int = 256) -> np.ndarray:
+    """Leaf clumps: high-contrast blotches, the dominant texture of the forest ring."""
+    blobs = fbm(rng, size, beta=1.4)
+    img = colorize(color, blobs, 0.55)
+    img += 0.12 * speckle(rng, size, 0.03)[..., None]
+    return img
+
+
+def wood_fence(rng: np.random.Generator, size: int = 256, boards: int = 16) -> np.ndarray:
+    img = colorize((0.55, 0.42, 0.28), fbm(rng, size, beta=1.3), 0.3)
+    img[:, ::size // boards] *= 0.45
+    return img
+
+
+def soil(rng: np.random.Generator, size: int = 512) -> np.ndarray:
+    img = colorize((0.42, 0.33, 0.22), fbm(rng, size, beta=2.0), 0.35)
+    img += 0.15 * speckle(rng, size, 0.03)[..., None]
+    return img
+
+
+def rock(rng: np.random.Generator, size: int = 256) -> np.ndarray:
+    """Grey rock with cracks (thresholded ridged noise)."""
+    img = colorize((0.50, 0.49, 0.47), fbm(rng, size, beta=1.8), 0.4)
+    ridges = 1.0 - np.abs(2.0 * fbm(rng, size, beta=2.0) - 1.0)
+    img *= (1.0 - 0.5 * smoothstep(0.93, 0.99, ridges))[..., None]
+    img += 0.1 * speckle(rng, size, 0.02)[..., None]
+    return img
+
+
+def terrain_ground(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
+    """Rough-terrain ground: grass fields with soil patches and rock outcrops.
+
+    Made at 1024 px and repeated every ~24 m on the heightfield: ~2.3 cm per texel, so the
+    ground near the car stays sharp (ORB features) while mip-mapping calms the distance.
+    """
+    g = grass(rng, size)
+    s = soil(rng, size)
+    r = rock(rng, size)
+    soil_mask = smoothstep(0.55, 0.68, fbm(rng, size, beta=2.3))
+    rock_mask = smoothstep(0.7, 0.8, fbm(rng, size, beta=2.5))
+    img = mix(mix(g, s, soil_mask), r, rock_mask)
+    # Tufts: small dark/bright grass clumps for fine detail.
+    img *= 1.0 + 0.25 * speckle(rng, size, 0.02)[..., None]
+    return img
+
+
+def mountain(rng: np.random.Generator, size: int = 512) -> np.ndarray:
+    """Distant mountain flank: rock with snowy and green streaks."""
+    r = rock(rng, size)
+    green = colorize((0.25, 0.33, 0.18), fbm(rng, size, beta=2.0), 0.3)
+    return mix(r, green, smoothstep(0.45, 0.6, fbm(rng, size, beta=2.2)))

@@ -1,0 +1,734 @@
+"""The two worlds of the paper, rebuilt procedurally: a suburb (AirSimNH) and rough terrain.
+
+:func:`build_world` returns an uncompiled :class:`mujoco.MjSpec` holding world geometry only
+(ground, roads, houses, props, vegetation, sky, sun); the vehicle and its cameras are attached by
+the simulator.  Everything is seeded: the same ``(world, seed, weather)`` gives the same XML and
+the same compiled model.
+
+World frame: MuJoCo's z-up world *is* the ROS ``map`` frame (FLU: x forward at the start pose,
+y left, z up).  AirSim NED coordinates map to it by ``(x, y, z)_ned = (x, -y, -z)_mujoco``; the
+route of the paper (NED, turning right four times) therefore runs towards MuJoCo's -y.
+
+Only the ground (plane or heightfield tiles) collides; roads, curbs and props are visual, so a
+car that drifts a little cannot snag a curb and the physics cost stays at one contact surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Callable, Iterable
+
+import mujoco
+import numpy as np
+
+from vslam_weather_ros.errors import SceneError
+from vslam_weather_ros.sim import textures as tx
+from vslam_weather_ros.weather import WeatherParams
+
+WORLDS: tuple[str, ...] = ('urban', 'terrain')
+
+#: Near/far clip distances in metres; MuJoCo stores them as fractions of ``stat.extent``.
+#: The skybox is drawn at ~0.7 * far, so far must exceed 1.5x the farthest geometry.
+ZNEAR_M = 0.2
+ZFAR_M = 3000.0
+#: Depth beyond this is sky (the skybox sits at ~0.7 * ZFAR_M; all geometry lies closer).
+SKY_DEPTH_M = 0.6 * ZFAR_M
+
+#: Road centre lines (NED x, y) of the paper's route, with the ~6 m turn radius of the car
+#: taken into account: each leg sits where the car ends up after its right turn.
+URBAN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = (
+    ((-12.0, 0.0), (121.0, 0.0)),
+    ((121.0, 0.0), (121.0, 118.0)),
+    ((121.0, 118.0), (-116.0, 118.0)),
+    ((-116.0, 118.0), (-116.0, 10.5)),
+    ((-116.0, 10.5), (25.0, 10.5)),
+)
+TERRAIN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = (
+    ((-10.0, 0.0), (121.0, 0.0)),
+    ((121.0, 0.0), (121.0, 118.0)),
+    ((121.0, 118.0), (-146.0, 118.0)),
+    ((-146.0, 118.0), (-146.0, -36.0)),
+    ((-146.0, -36.0), (20.0, -36.0)),
+)
+
+ROAD_WIDTH_M = 10.0
+SIDEWALK_WIDTH_M = 2.5
+CURB_HEIGHT_M = 0.12
+
+
+@dataclass
+class WorldSpec:
+    """A world ready for the simulator to add a car and compile.
+
+    Attributes:
+        name: ``'urban'`` or ``'terrain'``.
+        spec: world geometry only (no cameras, no vehicle).
+        extent_m: size of the scene (``stat.extent``); near/far planes are fractions of it.
+        seed: the seed everything was drawn from.
+        weather: weather the road material was made for (road cover lives there).
+        legs_ned: the road/corridor centre lines the world was laid out around.
+    """
+
+    name: str
+    spec: mujoco.MjSpec
+    extent_m: float
+    seed: int
+    weather: WeatherParams
+    legs_ned: tuple = ()
+    _height_fn: Callable[[np.ndarray, np.ndarray], np.ndarray] = field(repr=False, default=None)
+
+    def ground_height(self, x_ned: float, y_ned: float) -> float:
+        """Ground surface height (metres, positive up) under an AirSim NED point."""
+        return float(self._height_fn(np.asarray([x_ned], float),
+                                     -np.asarray([y_ned], float))[0])
+
+    def ground_height_flu(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Vectorised ground height at MuJoCo/FLU (x, y)."""
+        return self._height_fn(np.asarray(x, float), np.asarray(y, float))
+
+
+def build_world(world: str, *, seed: int, weather: WeatherParams = WeatherParams(),
+                width: int = 800, height: int = 600) -> WorldSpec:
+    """Build the MjSpec of ``world`` ('urban' or 'terrain').
+
+    Args:
+        world: which map.
+        seed: seeds every texture and placement.
+        weather: only the road material depends on it (road wetness/snow/leaves).
+        width, height: the largest image a renderer will draw (sets the offscreen buffer).
+
+    Raises:
+        SceneError: unknown world name.
+    """
+    if world not in WORLDS:
+        raise SceneError(f'unknown world {world!r}; valid worlds: {", ".join(WORLDS)}')
+    builder = _UrbanBuilder if world == 'urban' else _TerrainBuilder
+    out = builder(seed, weather).build()
+    set_offscreen_size(out.spec, width, height)
+    return out
+
+
+def set_offscreen_size(spec: mujoco.MjSpec, width: int, height: int) -> None:
+    """Grow the offscreen framebuffer to at least width x height (before compile)."""
+    spec.visual.global_.offwidth = max(int(spec.visual.global_.offwidth), int(width))
+    spec.visual.global_.offheight = max(int(spec.visual.global_.offheight), int(height))
+
+
+def _road_texture(rng: np.random.Generator, weather: WeatherParams) -> np.ndarray:
+    """Road surface texture (float RGB, rows along the road).  Road cover plugs in HERE.
+
+    The weather engineer blends wet/snow/leaf cover into this image (seeded mask whose covered
+    fraction equals the level); clear weather is plain marked asphalt.
+    """
+    del weather  # clear road; road cover is added by the weather model
+    return tx.road(rng, width_m=ROAD_WIDTH_M, length_m=20.0)
+
+
+def _road_material(weather: WeatherParams) -> dict[str, float]:
+    """Road material properties (wet roads get darker/more specular HERE)."""
+    del weather
+    return {'specular': 0.15, 'shininess': 0.2, 'reflectance': 0.0}
+
+
+# --------------------------------------------------------------------------------------------
+# Shared building blocks
+
+
+class _Builder:
+    """Common MjSpec plumbing: textures, materials, visual settings, primitive adders."""
+
+    name = ''
+    extent_m = 600.0
+
+    def __init__(self, seed: int, weather: WeatherParams) -> None:
+        self.seed = int(seed)
+        self.weather = weather
+        self.spec = mujoco.MjSpec()
+        self.spec.modelname = f'vslam_weather_{self.name}'
+        self.spec.compiler.degree = False
+        self.body = self.spec.worldbody
+        self._count = 0
+
+    def rng(self, purpose: str) -> np.random.Generator:
+        """An independent stream per purpose, so adding one prop never shifts the others."""
+        key = [self.seed, WORLDS.index(self.name)] + [ord(c) for c in purpose]
+        return np.random.default_rng(key)
+
+    def setup_visual(self, sky_top: tuple, sky_horizon: tuple) -> None:
+        vis = self.spec.visual
+        vis.quality.numslices = 12
+        vis.quality.numstacks = 8
+        vis.quality.offsamples = 0
+        vis.quality.shadowsize = 0
+        vis.headlight.ambient = [0.0, 0.0, 0.0]
+        vis.headlight.diffuse = [0.0, 0.0, 0.0]
+        vis.headlight.specular = [0.0, 0.0, 0.0]
+        self.spec.stat.extent = self.extent_m
+        self.spec.stat.center = [0.0, 0.0, 0.0]
+        vis.map.znear = ZNEAR_M / self.extent_m
+        vis.map.zfar = ZFAR_M / self.extent_m
+        vis.map.haze = 0.0
+        sky = self.spec.add_texture(
+            name='sky', type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=512, height=512,
+            rgb1=list(sky_top), rgb2=list(sky_horizon))
+        del sky
+        sun = self.body.add_light(name='sun', type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                                  castshadow=False)
+        sun.dir = (np.array([0.45, 0.35, -0.82]) / np.linalg.norm([0.45, 0.35, -0.82]))
+        sun.pos = [0.0, 0.0, 200.0]
+        sun.diffuse = [0.75, 0.72, 0.66]
+        sun.ambient = [0.42, 0.44, 0.48]
+        sun.specular = [0.2, 0.2, 0.2]
+
+    def texture(self, name: str, img: np.ndarray) -> str:
+        data = tx.to_uint8(img) if img.dtype != np.uint8 else img
+        h, w = data.shape[:2]
+        tex = self.spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D,
+                                    width=w, height=h, nchannel=3)
+        tex.data = np.ascontiguousarray(data).tobytes()
+        return name
+
+    def material(self, name: str, texture: str | None = None, *, rgba=(1, 1, 1, 1),
+                 texrepeat=(1.0, 1.0), texuniform: bool = False, specular: float = 0.05,
+                 shininess: float = 0.1, reflectance: float = 0.0) -> str:
+        mat = self.spec.add_material(name=name, rgba=list(rgba), texrepeat=list(texrepeat),
+                                     texuniform=texuniform, specular=specular,
+                                     shininess=shininess, reflectance=reflectance)
+        if texture is not None:
+            mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture
+        return name
+
+    def geom(self, kind: str, size: Iterable[float], pos: Iterable[float], *, material: str = '',
+             rgba=None, quat=None, collide: bool = False, **extra) -> mujoco.MjsGeom:
+        self._count += 1
+        gtype = {'box': mujoco.mjtGeom.mjGEOM_BOX, 'cylinder': mujoco.mjtGeom.mjGEOM_CYLINDER,
+                 'sphere': mujoco.mjtGeom.mjGEOM_SPHERE, 'ellipsoid': mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+                 'capsule': mujoco.mjtGeom.mjGEOM_CAPSULE, 'plane': mujoco.mjtGeom.mjGEOM_PLANE,
+                 'hfield': mujoco.mjtGeom.mjGEOM_HFIELD, 'mesh': mujoco.mjtGeom.mjGEOM_MESH}[kind]
+        g = self.body.add_geom(type=gtype, size=list(size), pos=list(pos), **extra)
+        if material:
+            g.material = material
+        if rgba is not None:
+            g.rgba = list(rgba)
+        if quat is not None:
+            g.quat = list(quat)
+        if not collide:
+            g.contype = 0
+            g.conaffinity = 0
+        g.group = 0
+        return g
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+
+
+def _quat_mul(a: list[float], b: list[float]) -> list[float]:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return [aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw]
+
+
+def _legs_flu(legs_ned) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [(np.array([a[0], -a[1]]), np.array([b[0], -b[1]])) for a, b in legs_ned]
+
+
+def _distance_to_legs(x: np.ndarray, y: np.ndarray, legs_flu) -> np.ndarray:
+    """Distance (m) of FLU points to the nearest leg segment."""
+    best = np.full(np.broadcast(x, y).shape, np.inf)
+    for a, b in legs_flu:
+        d = b - a
+        t = np.clip(((x - a[0]) * d[0] + (y - a[1]) * d[1]) / float(d @ d), 0.0, 1.0)
+        best = np.minimum(best, np.hypot(x - a[0] - t * d[0], y - a[1] - t * d[1]))
+    return best
+
+
+class _Rects:
+    """Axis-aligned occupied footprints (x0, y0, x1, y1) for rejection-sampled layout."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[float, float, float, float]] = []
+
+    def free(self, r: tuple[float, float, float, float], margin: float = 0.0) -> bool:
+        x0, y0, x1, y1 = r
+        for a0, b0, a1, b1 in self.items:
+            if x0 < a1 + margin and x1 > a0 - margin and y0 < b1 + margin and y1 > b0 - margin:
+                return False
+        return True
+
+    def add(self, r: tuple[float, float, float, float]) -> None:
+        self.items.append(r)
+
+
+def _rect(cx: float, cy: float, hx: float, hy: float) -> tuple[float, float, float, float]:
+    return (cx - hx, cy - hy, cx + hx, cy + hy)
+
+
+# --------------------------------------------------------------------------------------------
+# Urban
+
+
+class _UrbanBuilder(_Builder):
+    name = 'urban'
+    extent_m = 600.0
+
+    WALLS = ((0.86, 0.82, 0.72), (0.78, 0.80, 0.82), (0.88, 0.76, 0.62), (0.70, 0.74, 0.66),
+             (0.92, 0.90, 0.86), (0.74, 0.62, 0.54), (0.66, 0.72, 0.80))
+    ROOFS = ((0.55, 0.22, 0.18), (0.30, 0.30, 0.32), (0.42, 0.30, 0.22), (0.25, 0.32, 0.40))
+    CAR_COLORS = ((0.7, 0.1, 0.1), (0.1, 0.2, 0.6), (0.85, 0.85, 0.85), (0.1, 0.1, 0.1),
+                  (0.5, 0.5, 0.55), (0.2, 0.45, 0.25), (0.8, 0.6, 0.1))
+
+    def build(self) -> WorldSpec:
+        self.setup_visual((0.36, 0.56, 0.86), (0.86, 0.90, 0.95))
+        self.legs = _legs_flu(URBAN_LEGS_NED)
+        self.occupied = _Rects()
+        self.make_materials()
+        self.ground()
+        self.roads()
+        self.houses()
+        self.street_furniture()
+        self.forest_ring()
+        return WorldSpec(self.name, self.spec, self.extent_m, self.seed, self.weather,
+                         URBAN_LEGS_NED, lambda x, y: np.zeros(np.broadcast(x, y).shape))
+
+    def make_materials(self) -> None:
+        rng = self.rng('materials')
+        self.material('grass', self.texture('grass', tx.grass(rng, 512)), texrepeat=(0.25, 0.25),
+                      texuniform=True)
+        road_props = _road_material(self.weather)
+        self.material('road', self.texture('road', _road_texture(rng, self.weather)),
+                      texrepeat=(1.0, 1.0), **road_props)
+        self.material('sidewalk', self.texture('sidewalk', tx.concrete(rng, 256)),
+                      texrepeat=(0.4, 0.4), texuniform=True)
+        for i, wall in enumerate(self.WALLS):
+            self.material(f'facade{i}', self.texture(f'facade{i}', tx.facade(
+                rng, wall, floors=2, columns=int(rng.integers(3, 5)))))
+        for i, roof in enumerate(self.ROOFS):
+            self.material(f'roof{i}', self.texture(f'roof{i}', tx.roof_tiles(rng, roof)),
+                          texrepeat=(0.5, 0.5), texuniform=True)
+        self.material('bark', self.texture('bark', tx.bark(rng)), texrepeat=(1, 2))
+        for i, leaf in enumerate(((0.20, 0.38, 0.14), (0.28, 0.42, 0.16), (0.16, 0.30, 0.14))):
+            self.material(f'leaf{i}', self.texture(f'leaf{i}', tx.foliage(rng, leaf)),
+                          texrepeat=(2, 2))
+        self.material('fence', self.texture('fence', tx.wood_fence(rng)), texrepeat=(0.3, 1.0),
+                      texuniform=True)
+        self.material('metal', rgba=(0.45, 0.46, 0.48, 1), specular=0.4, shininess=0.5)
+        self.material('door', rgba=(0.35, 0.22, 0.14, 1))
+        self.material('glass', rgba=(0.15, 0.2, 0.26, 1), specular=0.6, shininess=0.8)
+        self.material('tire', rgba=(0.06, 0.06, 0.06, 1))
+        for i, color in enumerate(self.CAR_COLORS):
+            self.material(f'paint{i}', rgba=color + (1.0,), specular=0.5, shininess=0.6)
+
+    def ground(self) -> None:
+        self.geom('plane', (400.0, 400.0, 1.0), (0.0, -60.0, 0.0), material='grass',
+                  collide=True).name = 'ground'
+
+    def roads(self) -> None:
+        """Road boxes with markings, plus curbed sidewalks trimmed where roads cross."""
+        half = ROAD_WIDTH_M / 2.0
+        road_rects = []
+        for i, (a, b) in enumerate(self.legs):
+            centre = (a + b) / 2.0
+            horizontal = abs(b[0] - a[0]) > abs(b[1] - a[1])
+            length = float(np.abs(b - a).max()) + ROAD_WIDTH_M
+            hx, hy = (length / 2.0, half) if horizontal else (half, length / 2.0)
+            road_rects.append(_rect(centre[0], centre[1], hx, hy))
+            # Texture rows run along the road: the box's long axis must be its local y.
+            yaw = -math.pi / 2.0 if horizontal else 0.0
+            g = self.geom('box', (half, length / 2.0, 0.01), (centre[0], centre[1], 0.01),
+                          material='road', quat=_yaw_quat(yaw))
+            g.name = f'road{i}'
+            mat = self.spec.material('road')
+            del mat
+            g.material = 'road'
+            self.road_lengths = getattr(self, 'road_lengths', []) + [length]
+        # Each road box gets its own material so the texture repeats every 20 m along it.
+        for i, length in enumerate(self.road_lengths):
+            name = f'road_leg{i}'
+            props = _road_material(self.weather)
+            self.material(name, 'road', texrepeat=(1.0, length / 20.0), **props)
+            self.spec.geom(f'road{i}').material = name
+        for r in road_rects:
+            self.occupied.add(r)
+        # Sidewalks: strips along both sides, minus any overlap with a road.
+        for a, b in self.legs:
+            horizontal = abs(b[0] - a[0]) > abs(b[1] - a[1])
+            lo = float(min(a[0], b[0]) if horizontal else min(a[1], b[1])) - half - \
+                SIDEWALK_WIDTH_M
+            hi = float(max(a[0], b[0]) if horizontal else max(a[1], b[1])) + half + \
+                SIDEWALK_WIDTH_M
+            for side in (-1.0, 1.0):
+                off = float(a[1] if horizontal else a[0]) + side * (half + SIDEWALK_WIDTH_M / 2)
+                for s0, s1 in _subtract_intervals((lo, hi), road_rects, horizontal, off,
+                                                  SIDEWALK_WIDTH_M / 2.0):
+                    if s1 - s0 < 1.0:
+                        continue
+                    c = (s0 + s1) / 2.0
+                    h = (s1 - s0) / 2.0
+                    if horizontal:
+                        pos, size = (c, off), (h, SIDEWALK_WIDTH_M / 2.0)
+                    else:
+                        pos, size = (off, c), (SIDEWALK_WIDTH_M / 2.0, h)
+                    self.geom('box', (size[0], size[1], CURB_HEIGHT_M / 2.0),
+                              (pos[0], pos[1], CURB_HEIGHT_M / 2.0), material='sidewalk')
+                    self.occupied.add(_rect(pos[0], pos[1], size[0], size[1]))
+
+    def _frontage(self, step: float):
+        """(x, y, yaw_facing_road, side, leg) slots along both sides of every leg."""
+        for li, (a, b) in enumerate(self.legs):
+            d = b - a
+            length = float(np.linalg.norm(d))
+            u = d / length
+            n_left = np.array([-u[1], u[0]])
+            for side in (1.0, -1.0):
+                normal = n_left * side
+                yaw = math.atan2(-normal[1], -normal[0])  # facing the road
+                for s in np.arange(step / 2.0, length, step):
+                    p = a + u * s
+                    yield p, normal, yaw, li
+
+    def houses(self) -> None:
+        rng = self.rng('houses')
+        count = 0
+        for p, normal, yaw, _ in self._frontage(24.0):
+            if rng.uniform() < 0.12:
+                continue
+            w = rng.uniform(9.0, 14.0)    # along the road
+            depth = rng.uniform(8.0, 11.0)
+            wall_h = rng.uniform(5.0, 6.8)
+            setback = rng.uniform(14.0, 20.0)
+            jitter = rng.uniform(-2.0, 2.0)
+            tangent = np.array([normal[1], -normal[0]])
+            c = p + normal * (setback + depth / 2.0) + tangent * jitter
+            along_x = abs(normal[1]) > 0.5
+            hx, hy = (w / 2, depth / 2) if along_x else (depth / 2, w / 2)
+            foot = _rect(c[0], c[1], hx + 1.0, hy + 1.0)
+            if not self.occupied.free(foot, margin=1.5):
+                continue
+            self.occupied.add(foot)
+            count += 1
+            facade = f'facade{int(rng.integers(len(self.WALLS)))}'
+            roof = f'roof{int(rng.integers(len(self.ROOFS)))}'
+            q = _yaw_quat(yaw)
+            # Local house frame: x towards the road (front), y along the road.
+            self.geom('box', (depth / 2, w / 2, wall_h / 2), (c[0], c[1], wall_h / 2),
+                      material=facade, quat=q)
+            pitch = rng.uniform(0.45, 0.65)
+            rise = depth / 2 * math.tan(pitch)
+            slab = depth / 2 / math.cos(pitch) + 0.4
+            for s in (-1.0, 1.0):
+                off = np.array([math.cos(yaw), math.sin(yaw)]) * (s * depth / 4)
+                tilt = [math.cos(s * pitch / 2), 0.0, math.sin(s * pitch / 2), 0.0]
+                self.geom('box', (slab / 2, w / 2 + 0.4, 0.12),
+                          (c[0] + off[0], c[1] + off[1], wall_h + rise / 2),
+                          material=roof, quat=_quat_mul(q, tilt))
+            # Gable fill: a box under the roof ridge keeps the side view closed.
+            self.geom('box', (depth / 4, w / 2 - 0.05, rise / 2 * 0.9),
+                      (c[0], c[1], wall_h + rise * 0.45), material=facade, quat=q)
+            front = c + np.array([math.cos(yaw), math.sin(yaw)]) * (depth / 2 + 0.02)
+            side = np.array([-math.sin(yaw), math.cos(yaw)]) * rng.uniform(-w / 4, w / 4)
+            self.geom('box', (0.05, 0.55, 1.1), (front[0] + side[0], front[1] + side[1], 1.1),
+                      material='door', quat=q)
+            if rng.uniform() < 0.5:
+                cx = c + np.array([-math.sin(yaw), math.cos(yaw)]) * (w / 2 - 1.5)
+                self.geom('box', (0.5, 0.5, 1.2), (cx[0], cx[1], wall_h + rise * 0.8),
+                          rgba=(0.5, 0.25, 0.2, 1), quat=q)
+            # Fence along the back of the lot.
+            back = c - np.array([math.cos(yaw), math.sin(yaw)]) * (depth / 2 + rng.uniform(4, 8))
+            self.geom('box', (0.05, w / 2 + 3.0, 0.7), (back[0], back[1], 0.7),
+                      material='fence', quat=q)
+            # A garden tree beside most houses.
+            if rng.uniform() < 0.6:
+                t = c + np.array([-math.sin(yaw), math.cos(yaw)]) * (w / 2 + 3.0) + \
+                    np.array([math.cos(yaw), math.sin(yaw)]) * rng.uniform(0, depth / 2)
+                self.tree(rng, t, rng.uniform(5.0, 8.0))
+        self.house_count = count
+
+    def tree(self, rng: np.random.Generator, p: np.ndarray, h: float, z0: float = 0.0) -> None:
+        trunk_h = h * 0.45
+        self.geom('cylinder', (0.18 * h / 6, trunk_h / 2), (p[0], p[1], z0 + trunk_h / 2),
+                  material='bark')
+        leaf = f'leaf{int(rng.integers(3))}'
+        r = h * 0.32
+        self.geom('ellipsoid', (r, r, r * 1.15), (p[0], p[1], z0 + trunk_h + r * 0.8),
+                  material=leaf, quat=_yaw_quat(rng.uniform(0, 6.28)))
+        if rng.uniform() < 0.6:
+            off = rng.uniform(-0.5, 0.5, 2) * r
+            self.geom('ellipsoid', (r * 0.7, r * 0.7, r * 0.8),
+                      (p[0] + off[0], p[1] + off[1], z0 + trunk_h + r * 1.6), material=leaf)
+
+    def street_furniture(self) -> None:
+        """Parked cars, street lights, signs and street trees along the curbs."""
+        rng = self.rng('street')
+        half = ROAD_WIDTH_M / 2.0
+        for p, normal, yaw, li in self._frontage(9.0):
+            r = rng.uniform()
+            tangent = np.array([normal[1], -normal[0]])
+            if r < 0.10:   # parked car on the road edge, clear of the driving lane
+                c = p + normal * (half - 1.1)
+                if _distance_to_corner(c, self.legs) < 18.0:
+                    continue
+                self.car(rng, c, math.atan2(tangent[1], tangent[0]))
+            elif r < 0.26:  # street light at the kerb
+                c = p + normal * (half + 0.6)
+                if not self.occupied.free(_rect(c[0], c[1], 0.2, 0.2)):
+                    pass
+                self.street_light(c, yaw)
+            elif r < 0.33:  # road sign
+                c = p + normal * (half + 1.2)
+                self.sign(rng, c, yaw)
+            elif r < 0.55:  # street tree on the lawn strip
+                c = p + normal * (half + SIDEWALK_WIDTH_M + 2.0)
+                if self.occupied.free(_rect(c[0], c[1], 1.0, 1.0)):
+                    self.tree(rng, c, rng.uniform(6.0, 10.0))
+            elif r < 0.62:  # hedge / low wall
+                c = p + normal * (half + SIDEWALK_WIDTH_M + 1.0)
+                q = _yaw_quat(yaw)
+                self.geom('box', (0.5, 3.0, 0.5), (c[0], c[1], 0.5), material='leaf1', quat=q)
+
+    def car(self, rng: np.random.Generator, c: np.ndarray, heading: float) -> None:
+        paint = f'paint{int(rng.integers(len(self.CAR_COLORS)))}'
+        q = _yaw_quat(heading)
+        self.geom('box', (2.2, 0.9, 0.4), (c[0], c[1], 0.75), material=paint, quat=q)
+        fwd = np.array([math.cos(heading), math.sin(heading)])
+        cab = c - fwd * 0.3
+        self.geom('box', (1.2, 0.82, 0.35), (cab[0], cab[1], 1.45), material='glass', quat=q)
+        left = np.array([-fwd[1], fwd[0]])
+        for s in (-1.35, 1.35):
+            w = c + fwd * s
+            axle = _quat_mul(q, [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0])
+            self.geom('cylinder', (0.36, 0.95, 0), (w[0], w[1], 0.36), material='tire',
+                      quat=axle)
+        del left
+
+    def street_light(self, c: np.ndarray, yaw: float) -> None:
+        self.geom('cylinder', (0.09, 3.5, 0), (c[0], c[1], 3.5), material='metal')
+        arm = c + np.array([math.cos(yaw), math.sin(yaw)]) * 0.9
+        self.geom('box', (1.0, 0.12, 0.08), (arm[0], arm[1], 7.0), material='metal',
+                  quat=_yaw_quat(yaw))
+
+    def sign(self, rng: np.random.Generator, c: np.ndarray, yaw: float) -> None:
+        self.geom('cylinder', (0.04, 1.2, 0), (c[0], c[1], 1.2), material='metal')
+        kind = int(rng.integers(3))
+        face = _quat_mul(_yaw_quat(yaw), [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0])
+        if kind == 0:      # stop sign: red octagon-ish disc
+            self.geom('cylinder', (0.38, 0.02, 0), (c[0], c[1], 2.6), rgba=(0.75, 0.08, 0.08, 1),
+                      quat=face)
+        elif kind == 1:    # speed limit: white plate with black frame
+            self.geom('box', (0.03, 0.3, 0.4), (c[0], c[1], 2.6), rgba=(0.95, 0.95, 0.95, 1),
+                      quat=_yaw_quat(yaw))
+            self.geom('box', (0.02, 0.33, 0.43), (c[0], c[1], 2.6), rgba=(0.05, 0.05, 0.05, 1),
+                      quat=_yaw_quat(yaw))
+        else:              # warning diamond: yellow
+            diamond = _quat_mul(_yaw_quat(yaw), [math.cos(math.pi / 8), math.sin(math.pi / 8),
+                                                  0.0, 0.0])
+            self.geom('box', (0.03, 0.32, 0.32), (c[0], c[1], 2.6), rgba=(0.9, 0.75, 0.1, 1),
+                      quat=diamond)
+
+    def forest_ring(self) -> None:
+        """Dense tree crowns on a ring around the block: the edge of AirSimNH."""
+        rng = self.rng('forest')
+        xs = [p[0] for leg in self.legs for p in leg]
+        ys = [p[1] for leg in self.legs for p in leg]
+        x0, x1 = min(xs) - 70.0, max(xs) + 70.0
+        y0, y1 = min(ys) - 70.0, max(ys) + 70.0
+        for row in range(2):
+            inset = row * 9.0
+            edges = (((x0 - inset, y0 - inset), (x1 + inset, y0 - inset)),
+                     ((x1 + inset, y0 - inset), (x1 + inset, y1 + inset)),
+                     ((x1 + inset, y1 + inset), (x0 - inset, y1 + inset)),
+                     ((x0 - inset, y1 + inset), (x0 - inset, y0 - inset)))
+            for a, b in edges:
+                a, b = np.array(a), np.array(b)
+                n = int(np.linalg.norm(b - a) / 9.0)
+                for t in (np.arange(n) + rng.uniform(0, 1, n)) / n:
+                    p = a + (b - a) * t
+                    h = rng.uniform(12.0, 20.0)
+                    r = rng.uniform(5.0, 7.0)
+                    self.geom('ellipsoid', (r, r, h / 2), (p[0], p[1], h / 2 + 1.0),
+                              material=f'leaf{int(rng.integers(3))}',
+                              quat=_yaw_quat(rng.uniform(0, 6.28)))
+
+
+def _subtract_intervals(span, rects, horizontal: bool, off: float, half_w: float):
+    """Pieces of ``span`` along a strip at ``off`` that do not overlap any rect."""
+    pieces = [span]
+    for x0, y0, x1, y1 in rects:
+        if horizontal:
+            if not (y0 < off + half_w and y1 > off - half_w):
+                continue
+            cut = (x0, x1)
+        else:
+            if not (x0 < off + half_w and x1 > off - half_w):
+                continue
+            cut = (y0, y1)
+        nxt = []
+        for s0, s1 in pieces:
+            if cut[1] <= s0 or cut[0] >= s1:
+                nxt.append((s0, s1))
+                continue
+            if cut[0] > s0:
+                nxt.append((s0, cut[0]))
+            if cut[1] < s1:
+                nxt.append((cut[1], s1))
+        pieces = nxt
+    return pieces
+
+
+def _distance_to_corner(p: np.ndarray, legs_flu) -> float:
+    return min(float(np.linalg.norm(p - a)) for a, _ in legs_flu)
+
+
+# --------------------------------------------------------------------------------------------
+# Terrain
+
+
+class _TerrainBuilder(_Builder):
+    """Heightfield hills in 8 x 8 tiles, a smooth drivable corridor and a mountain ring."""
+
+    name = 'terrain'
+    extent_m = 800.0
+    TILES = 8
+    TILE_SAMPLES = 65          # per tile edge, shared with neighbours
+    HALF_SIZE_M = 360.0        # terrain square half size
+    CENTER_FLU = (-12.0, -41.0)
+    ROUTE_RANGE_M = 20.0       # target height range along the route
+    MAX_ROUTE_SLOPE = math.radians(9.0)
+
+    def build(self) -> WorldSpec:
+        self.setup_visual((0.34, 0.54, 0.84), (0.80, 0.86, 0.92))
+        self.legs = _legs_flu(TERRAIN_LEGS_NED)
+        rng = self.rng('materials')
+        self.material('ground', self.texture('ground', tx.terrain_ground(rng, 1024)),
+                      texrepeat=(4.0, 4.0), specular=0.02)
+        self.material('mountain', self.texture('mountain', tx.mountain(rng, 512)),
+                      texrepeat=(2.0, 2.0), specular=0.02)
+        self.material('rock', self.texture('rock', tx.rock(rng, 256)), texrepeat=(1, 1))
+        self.material('bark', self.texture('bark', tx.bark(rng)), texrepeat=(1, 2))
+        self.material('leaf', self.texture('leaf', tx.foliage(rng, (0.18, 0.34, 0.14))),
+                      texrepeat=(2, 2))
+        self.heights()
+        self.tiles()
+        self.props()
+        return WorldSpec(self.name, self.spec, self.extent_m, self.seed, self.weather,
+                         TERRAIN_LEGS_NED, self.height_at)
+
+    # Height field --------------------------------------------------------------------------
+    def heights(self) -> None:
+        n = self.TILES * (self.TILE_SAMPLES - 1) + 1
+        self.n = n
+        cx, cy = self.CENTER_FLU
+        self.xs = cx + np.linspace(-self.HALF_SIZE_M, self.HALF_SIZE_M, n)
+        self.ys = cy + np.linspace(-self.HALF_SIZE_M, self.HALF_SIZE_M, n)
+        gx, gy = np.meshgrid(self.xs, self.ys)  # [row=y, col=x]
+        rng = self.rng('heights')
+
+        lam = rng.uniform(280.0, 650.0, 5)
+        ang = rng.uniform(0.0, math.pi, 5)
+        phase = rng.uniform(0.0, 2.0 * math.pi, 5)
+        amp = rng.uniform(0.6, 1.0, 5)
+
+        def base(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+            out = np.zeros(np.broadcast(x, y).shape)
+            for k in range(lam.size):
+                arg = 2 * math.pi / lam[k] * (x * math.cos(ang[k]) + y * math.sin(ang[k]))
+                out += amp[k] * np.sin(arg + phase[k])
+            return out
+
+        route_pts = self._route_samples(2.0)
+        low = base(gx, gy)
+        along = base(route_pts[:, 0], route_pts[:, 1])
+        step = np.linalg.norm(np.diff(route_pts, axis=0), axis=1)
+        slope = np.abs(np.diff(along)) / np.maximum(step, 1e-6)
+        scale = min(self.ROUTE_RANGE_M / max(np.ptp(along), 1e-6),
+                    math.tan(self.MAX_ROUTE_SLOPE) / max(slope.max(), 1e-9))
+        low *= scale
+        # Rolling detail away from the corridor, mountains at the boundary.
+        rough = (tx.fbm(np.random.default_rng(rng.integers(1 << 32)), n - 1, beta=3.0)
+                 .astype(float))
+        rough = np.pad(rough, ((0, 1), (0, 1)), mode='wrap') * 9.0 - 4.5
+        dist = _distance_to_legs(gx, gy, self.legs)
+        corridor = tx.smoothstep(10.0, 35.0, dist)
+        xs_r = [p[0] for leg in self.legs for p in leg]
+        ys_r = [p[1] for leg in self.legs for p in leg]
+        box_dx = np.maximum(np.maximum(min(xs_r) - gx, gx - max(xs_r)), 0.0)
+        box_dy = np.maximum(np.maximum(min(ys_r) - gy, gy - max(ys_r)), 0.0)
+        box_d = np.hypot(box_dx, box_dy)
+        ridge = tx.fbm(np.random.default_rng(rng.integers(1 << 32)), n - 1, beta=2.2)
+        ridge = np.pad(ridge, ((0, 1), (0, 1)), mode='wrap').astype(float)
+        mountains = tx.smoothstep(70.0, 200.0, box_d) * (40.0 + 90.0 * ridge)
+        self.grid = low + corridor * rough + mountains
+        self.grid = self.grid - float(self.height_at(np.array([0.0]), np.array([0.0]))[0])
+
+    def _route_samples(self, step_m: float) -> np.ndarray:
+        pts = []
+        for a, b in self.legs:
+            n = max(2, int(np.linalg.norm(b - a) / step_m))
+            pts.append(a + (b - a) * np.linspace(0, 1, n)[:, None])
+        return np.concatenate(pts)
+
+    def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear height of the sample grid at FLU (x, y) (clamped at the border)."""
+        x = np.asarray(x, float)
+        y = np.asarray(y, float)
+        d = self.xs[1] - self.xs[0]
+        fx = np.clip((x - self.xs[0]) / d, 0, self.n - 1 - 1e-9)
+        fy = np.clip((y - self.ys[0]) / d, 0, self.n - 1 - 1e-9)
+        i = fy.astype(int)
+        j = fx.astype(int)
+        ty = fy - i
+        tx_ = fx - j
+        g = self.grid
+        return ((g[i, j] * (1 - tx_) + g[i, j + 1] * tx_) * (1 - ty) +
+                (g[i + 1, j] * (1 - tx_) + g[i + 1, j + 1] * tx_) * ty)
+
+    def tiles(self) -> None:
+        s = self.TILE_SAMPLES - 1
+        tile_m = 2 * self.HALF_SIZE_M / self.TILES
+        for r in range(self.TILES):
+            for c in range(self.TILES):
+                block = self.grid[r * s:(r + 1) * s + 1, c * s:(c + 1) * s + 1]
+                lo = float(block.min())
+                span = max(float(block.max()) - lo, 0.05)
+                name = f'tile_{r}_{c}'
+                hf = self.spec.add_hfield(name=name, nrow=s + 1, ncol=s + 1,
+                                          size=[tile_m / 2, tile_m / 2, span, 1.0])
+                hf.userdata = ((block - lo) / span).astype(np.float32).ravel().tolist()
+                cx = self.xs[c * s] + tile_m / 2
+                cy = self.ys[r * s] + tile_m / 2
+                steep = span > 25.0
+                g = self.geom('hfield', (0, 0, 0), (cx, cy, lo),
+                              material='mountain' if steep else 'ground', hfieldname=name,
+                              collide=True)
+                g.name = name
+
+    def props(self) -> None:
+        """Rocks and a few trees, kept off the drivable corridor."""
+        rng = self.rng('props')
+        placed = 0
+        while placed < 70:
+            x = rng.uniform(-200, 170)
+            y = rng.uniform(-170, 80)
+            if _distance_to_legs(np.array(x), np.array(y), self.legs) < 9.0:
+                continue
+            z = float(self.height_at(np.array([x]), np.array([y]))[0])
+            r = rng.uniform(0.4, 2.5) if rng.uniform() < 0.85 else rng.uniform(3.0, 6.0)
+            sq = rng.uniform(0.5, 0.9)
+            self.geom('ellipsoid', (r, r * rng.uniform(0.6, 1.0), r * sq), (x, y, z + r * sq * 0.3),
+                      material='rock', quat=_yaw_quat(rng.uniform(0, 6.28)))
+            placed += 1
+        trees = 0
+        while trees < 24:
+            x = rng.uniform(-200, 170)
+            y = rng.uniform(-170, 80)
+            if _distance_to_legs(np.array(x), np.array(y), self.legs) < 12.0:
+                continue
+            z = float(self.height_at(np.array([x]), np.array([y]))[0])
+            h = rng.uniform(6.0, 11.0)
+            self.geom('cylinder', (0.25, h * 0.25, 0), (x, y, z + h * 0.25), material='bark')
+            self.geom('ellipsoid', (h * 0.28, h * 0.28, h * 0.36), (x, y, z + h * 0.62),
+                      material='leaf')
+            trees += 1

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import array
 from functools import lru_cache
+import importlib
 from typing import Optional, Sequence
 
 from builtin_interfaces.msg import Time
@@ -301,3 +302,36 @@ def static_tf_message(rig: StereoRig, stamp_ns: int = 0, base_frame: str = BASE_
     from tf2_msgs.msg import TFMessage
 
     return TFMessage(transforms=static_transforms(rig, stamp_ns, base_frame, optical_frames))
+
+
+# ------------------------------------------------------------------------------- by type name
+
+def message_class(type_name: str):  # noqa: ANN201 - a generated message class
+    """``'sensor_msgs/msg/Image'`` (or ``sensor_msgs/Image``) -> the generated Python class.
+
+    What ``rosidl_runtime_py.utilities.get_message`` does; that package is not among the PyPI
+    wheels.  Raises ParameterError naming the type when it is not installed.
+    """
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts.insert(1, 'msg')
+    if len(parts) != 3 or not all(parts):
+        raise ParameterError(f'message type {type_name!r} is not of the form pkg/msg/Type')
+    try:
+        return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
+    except (ImportError, AttributeError) as err:
+        raise ParameterError(f'message type {type_name!r} is not installed ({err})') from err
+
+
+def set_header_stamp(msg, stamp_ns: int) -> bool:  # noqa: ANN001 - any message
+    """Overwrite ``msg.header.stamp`` if the message has a header; returns whether it did."""
+    header = getattr(msg, 'header', None)
+    if header is None:
+        return False
+    header.stamp = stamp_ns_to_msg(stamp_ns)
+    return True
+
+
+def header_stamp_ns(msg) -> Optional[int]:  # noqa: ANN001 - any message
+    header = getattr(msg, 'header', None)
+    return None if header is None else msg_to_stamp_ns(header.stamp)

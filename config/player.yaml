@@ -1,0 +1,20 @@
+# Defaults of the player node (vslam_weather_ros/nodes/player.py PlayerConfig mirrors them; a
+# test keeps the two equal). Pass to a launch file with `parameters=[<share>/config/player.yaml]`;
+# command-line flags (--rate, --loop, ...) override these.
+player:
+  ros__parameters:
+    seq: ''                 # sequence id under the data root (e.g. urban_fog_50)
+    path: ''                # or: play this folder / bag directly
+    data_root: ''           # '' = $VSLAM_WEATHER_DATA, else $XDG_DATA_HOME/vslam_weather_ros
+    rate: 1.0               # speed on the recorded schedule; 0 = as fast as possible
+    loop: false             # replay forever (stamps keep increasing, one lap per pass)
+    start: 0.0              # skip this many recorded seconds
+    duration: 0.0           # play this many recorded seconds; 0 = to the end
+    clock: false            # publish /clock with each frame's stamp
+    start_paused: false     # wait for ~/resume or ~/step
+    qos: reliable           # reliable | best_effort (images, camera_info, odometry)
+    depth: 10               # QoS history depth
+    wait_for_subscribers: 0 # hold the first frame until every topic has N subscribers
+    restamp: false          # stamp with the time of publication
+    prefetch: 8             # frames decoded ahead
+    workers: 2              # decoding threads

@@ -1,0 +1,1 @@
+"""Baseline stereo visual odometry (OpenCV), usable offline and from the stereo_vo node."""

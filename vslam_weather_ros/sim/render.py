@@ -30,6 +30,7 @@ from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import matrix_to_quat
 from vslam_weather_ros.sim.culling import FrustumCuller
+from vslam_weather_ros.sim.world import SKY_FRACTION_OF_FAR
 
 DEFAULT_CAMERAS: tuple[str, str] = ('left_camera', 'right_camera')
 
@@ -109,7 +110,8 @@ class StereoRenderer:
         image_hooks: called per camera on the final RGB, with its depth.
         cull: frustum/size culling on (the output differs only by geoms under ``min_px``).
         min_px: projected diameter/2 under which a geom is dropped.
-        sky_depth_m: depth beyond which a pixel is sky (``+inf``); default 0.6 * far.
+        sky_depth_m: planar depth beyond which a pixel is sky (``+inf``); default
+            ``SKY_FRACTION_OF_FAR * far`` (the skybox is never nearer than 0.42 * far).
         max_geom: scene capacity (model geoms + hook geoms).
 
     Raises:
@@ -147,7 +149,7 @@ class StereoRenderer:
         if model.vis.global_.offheight < self.height:
             model.vis.global_.offheight = self.height
         self._C, self._D, far = depth_constants(model)
-        self.sky_depth_m = float(sky_depth_m if sky_depth_m is not None else 0.6 * far)
+        self.sky_depth_m = float(sky_depth_m if sky_depth_m is not None else SKY_FRACTION_OF_FAR * far)
         self._gl = None
         self._ctx = None
         try:

@@ -29,11 +29,13 @@ from vslam_weather_ros.weather import WeatherParams
 WORLDS: tuple[str, ...] = ('urban', 'terrain')
 
 #: Near/far clip distances in metres; MuJoCo stores them as fractions of ``stat.extent``.
-#: The skybox is drawn at ~0.7 * far, so far must exceed 1.5x the farthest geometry.
+#: The skybox is a cube drawn far out: measured, its planar depth is never below 0.42 * far,
+#: and it hides geometry beyond it, so far is chosen well past the farthest geometry.
 ZNEAR_M = 0.2
-ZFAR_M = 3000.0
-#: Depth beyond this is sky (the skybox sits at ~0.7 * ZFAR_M; all geometry lies closer).
-SKY_DEPTH_M = 0.6 * ZFAR_M
+ZFAR_M = 5000.0
+#: Planar depth beyond this is sky (skybox >= 0.42 * ZFAR_M; all geometry lies closer).
+SKY_FRACTION_OF_FAR = 0.35
+SKY_DEPTH_M = SKY_FRACTION_OF_FAR * ZFAR_M
 
 #: Road centre lines (NED x, y) of the paper's route, with the ~6 m turn radius of the car
 #: taken into account: each leg sits where the car ends up after its right turn.
@@ -115,6 +117,43 @@ def set_offscreen_size(spec: mujoco.MjSpec, width: int, height: int) -> None:
     spec.visual.global_.offheight = max(int(spec.visual.global_.offheight), int(height))
 
 
+def apply_visual_settings(spec: mujoco.MjSpec, extent_m: float, *,
+                          sky_top: tuple = (0.36, 0.56, 0.86),
+                          sky_horizon: tuple = (0.86, 0.90, 0.95), sun: bool = True) -> None:
+    """Render settings shared by every world (and by test scenes that must behave alike).
+
+    ``numslices`` 12 halves the cost of curved geoms (baked into the MjrContext, so it must be
+    set before compile); no shadows and no MSAA (each costs more than a whole frame on the CPU);
+    headlight off so the sun alone lights the scene; ``stat.extent`` fixed so the near/far
+    planes (fractions of it) are :data:`ZNEAR_M` / :data:`ZFAR_M` whatever is added later.
+    """
+    vis = spec.visual
+    vis.quality.numslices = 12
+    vis.quality.numstacks = 8
+    vis.quality.offsamples = 0
+    vis.quality.shadowsize = 0
+    vis.headlight.ambient = [0.0, 0.0, 0.0]
+    vis.headlight.diffuse = [0.0, 0.0, 0.0]
+    vis.headlight.specular = [0.0, 0.0, 0.0]
+    spec.stat.extent = float(extent_m)
+    spec.stat.center = [0.0, 0.0, 0.0]
+    vis.map.znear = ZNEAR_M / extent_m
+    vis.map.zfar = ZFAR_M / extent_m
+    vis.map.haze = 0.0
+    spec.add_texture(name='sky', type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=512, height=512,
+                     rgb1=list(sky_top), rgb2=list(sky_horizon))
+    if sun:
+        light = spec.worldbody.add_light(name='sun', type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                                         castshadow=False)
+        direction = np.array([0.45, 0.35, -0.82])
+        light.dir = direction / np.linalg.norm(direction)
+        light.pos = [0.0, 0.0, 200.0]
+        light.diffuse = [0.75, 0.72, 0.66]
+        light.ambient = [0.42, 0.44, 0.48]
+        light.specular = [0.2, 0.2, 0.2]
+
+
 def _road_texture(rng: np.random.Generator, weather: WeatherParams) -> np.ndarray:
     """Road surface texture (float RGB, rows along the road).  Road cover plugs in HERE.
 
@@ -156,31 +195,7 @@ class _Builder:
         return np.random.default_rng(key)
 
     def setup_visual(self, sky_top: tuple, sky_horizon: tuple) -> None:
-        vis = self.spec.visual
-        vis.quality.numslices = 12
-        vis.quality.numstacks = 8
-        vis.quality.offsamples = 0
-        vis.quality.shadowsize = 0
-        vis.headlight.ambient = [0.0, 0.0, 0.0]
-        vis.headlight.diffuse = [0.0, 0.0, 0.0]
-        vis.headlight.specular = [0.0, 0.0, 0.0]
-        self.spec.stat.extent = self.extent_m
-        self.spec.stat.center = [0.0, 0.0, 0.0]
-        vis.map.znear = ZNEAR_M / self.extent_m
-        vis.map.zfar = ZFAR_M / self.extent_m
-        vis.map.haze = 0.0
-        sky = self.spec.add_texture(
-            name='sky', type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-            builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=512, height=512,
-            rgb1=list(sky_top), rgb2=list(sky_horizon))
-        del sky
-        sun = self.body.add_light(name='sun', type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-                                  castshadow=False)
-        sun.dir = (np.array([0.45, 0.35, -0.82]) / np.linalg.norm([0.45, 0.35, -0.82]))
-        sun.pos = [0.0, 0.0, 200.0]
-        sun.diffuse = [0.75, 0.72, 0.66]
-        sun.ambient = [0.42, 0.44, 0.48]
-        sun.specular = [0.2, 0.2, 0.2]
+        apply_visual_settings(self.spec, self.extent_m, sky_top=sky_top, sky_horizon=sky_horizon)
 
     def texture(self, name: str, img: np.ndarray) -> str:
         data = tx.to_uint8(img) if img.dtype != np.uint8 else img

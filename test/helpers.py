@@ -46,3 +46,42 @@ def make_native_sequence(path: Path, *, frames: int = 5, width: int = 64, height
             writer.write(epoch_ns + i * step_ns + (i % 3), textured_image(height, width, 2 * i),
                          textured_image(height, width, 2 * i + 1), pose, depth, depth)
     return path
+
+
+class GroundWorld:
+    """A stand-in for ``sim.world.WorldSpec``: a bare ground (plane or heightfield) to drive on."""
+
+    def __init__(self, name: str, spec: 'object', height_fn: 'object', extent_m: float) -> None:
+        self.name, self.spec, self.extent_m, self._height_fn = name, spec, extent_m, height_fn
+
+    def ground_height(self, x_ned: float, y_ned: float) -> float:
+        return float(self._height_fn(x_ned, -y_ned))
+
+
+def flat_world(world: str, *, seed: int = 0, weather: 'object' = None) -> GroundWorld:
+    """``build_world``-compatible: an infinite-looking plane at z = 0, nothing else."""
+    import mujoco
+
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[600, 600, 1])
+    return GroundWorld(world, spec, lambda x, y: 0.0, 1200.0)
+
+
+def hills_world(world: str, *, seed: int = 0, weather: 'object' = None,
+                amplitude_m: float = 8.0, half_m: float = 300.0, n: int = 257) -> GroundWorld:
+    """``build_world``-compatible: a smooth heightfield (+-amplitude) the route runs over."""
+    import mujoco
+    import numpy as np
+
+    def height(x: 'np.ndarray', y: 'np.ndarray') -> 'np.ndarray':
+        return amplitude_m * (np.sin(np.asarray(x) / 40.0) * np.cos(np.asarray(y) / 55.0) + 1.0)
+
+    spec = mujoco.MjSpec()
+    xs = np.linspace(-half_m, half_m, n)
+    grid_x, grid_y = np.meshgrid(xs, xs)  # rows run along y, columns along x
+    heights = height(grid_x, grid_y)
+    top = float(heights.max())
+    spec.add_hfield(name='hills', nrow=n, ncol=n, size=[half_m, half_m, top, 1.0],
+                    userdata=(heights / top).ravel().tolist())
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname='hills')
+    return GroundWorld(world, spec, lambda x, y: float(height(x, y)), 2 * half_m)

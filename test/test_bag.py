@@ -11,7 +11,6 @@ from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
-import yaml
 
 from test.helpers import make_native_sequence
 from vslam_weather_ros.errors import RecorderError, SequenceError
@@ -19,6 +18,7 @@ from vslam_weather_ros.export import export, open_source
 from vslam_weather_ros.formats import bag as bagfmt
 from vslam_weather_ros.formats.native import open_sequence
 from vslam_weather_ros.topics import TOPICS
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -119,7 +119,7 @@ def test_zstd_chunks_read_by_mcap_and_rosbags(exported: tuple[Path, Path],
         assert reader.topics[TOPICS.left_image].count == 4
 
 
-_CRASH_SCRIPT = '''
+_CRASH_SCRIPT = """
 import os, signal, sys
 from vslam_weather_ros.formats import bag as bagfmt
 w = bagfmt.BagWriter(sys.argv[1], options=bagfmt.BagOptions(chunk_size_bytes=64 * 1024,
@@ -131,7 +131,7 @@ for i in range(40):
         data=str(i) * 20000), 'std_msgs/msg/String')
     w.write('/blob', 1000 + i, data)
 os.kill(os.getpid(), signal.SIGKILL)
-'''
+"""
 
 
 def test_sigkill_leaves_complete_chunks_readable(tmp_path: Path) -> None:

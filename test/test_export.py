@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from test.helpers import make_native_sequence
 from vslam_weather_ros.cli.export import main
@@ -15,6 +14,7 @@ from vslam_weather_ros.export import export, open_source
 from vslam_weather_ros.formats import bag as bagfmt
 from vslam_weather_ros.formats.native import open_sequence
 from vslam_weather_ros.topics import TOPICS
+import yaml
 
 
 @pytest.fixture(scope='module')

@@ -8,13 +8,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import yaml
 
 from test.helpers import make_native_sequence
 from vslam_weather_ros.export import export, ned_to_map, open_source
 from vslam_weather_ros.formats.native import open_sequence, read_png_rgb
 from vslam_weather_ros.formats.tum import read_tum
 from vslam_weather_ros.frames import base_to_optical
+import yaml
 
 
 @pytest.fixture(scope='module')

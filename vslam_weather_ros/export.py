@@ -48,7 +48,7 @@ class Target(str, enum.Enum):
 
 
 def ned_to_map(T_ned_body: Pose) -> Pose:  # noqa: N803
-    """AirSim car pose -> ``T_map_base`` by exact sign flips (bit-reversible)."""
+    """The AirSim car pose -> ``T_map_base`` by exact sign flips (bit-reversible)."""
     return Pose(vec_ned_to_flu(T_ned_body.position), quat_ned_to_flu(T_ned_body.quat_wxyz))
 
 

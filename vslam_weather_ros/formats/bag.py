@@ -492,7 +492,7 @@ def image_rgb(msg: Any) -> np.ndarray:
 
 
 def camera_info_message(rig: StereoRig, camera: str, stamp_ns: int, frame_id: str) -> Any:
-    """CameraInfo of the rectified pair from the rig: K, R = I, D = 0 (plumb_bob), P."""
+    """The CameraInfo of the rectified pair, from the rig: K, R = I, D = 0 (plumb_bob), P."""
     types = typestore().types
     return types[CAMERA_INFO](
         header=_header(stamp_ns, frame_id), height=int(rig.height), width=int(rig.width),

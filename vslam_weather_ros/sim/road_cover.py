@@ -1,0 +1,103 @@
+"""Road wetness, snow and leaves: the road texture blended with seeded cover masks.
+
+The paper's road-cover levels are fractions of the road surface, so the mask is built to cover
+*exactly* that fraction: smooth periodic noise (seamless when the texture repeats along a leg) is
+ranked and the top ``round(level * N)`` texels are covered, which is thresholding at the noise's
+``1 - level`` quantile without the ties.  Each layer has its own noise, drawn in a fixed order
+from the world's material generator, so the same seed gives the same road.
+
+Looks, layered bottom to top: wet asphalt is darker with a faint cool sky sheen (markings stay
+visible, dimmer); leaves are small scattered patches in autumn colours; snow is bright,
+slightly blue-white with fine grain and hides the markings.  A MuJoCo material is per geom, so
+specularity follows the *mean* cover (wet road shinier).  Mirror reflections are not used:
+MuJoCo draws the whole scene once more per reflective geom, which would double the frame cost.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vslam_weather_ros.errors import WeatherError
+from vslam_weather_ros.sim import textures as tx
+from vslam_weather_ros.sim.weather_model import LEAF_COLOURS, RoadCover
+
+WET_DARKENING = 0.52
+WET_SHEEN_RGB = (0.015, 0.018, 0.022)
+SNOW_RGB = (0.90, 0.92, 0.96)
+
+
+def cover_mask(noise: np.ndarray, fraction: float) -> np.ndarray:
+    """Boolean mask of the ``round(fraction * N)`` highest noise texels: exact coverage."""
+    if not 0.0 <= fraction <= 1.0:
+        raise WeatherError(f'road cover fraction {fraction!r} is outside [0, 1]')
+    flat = noise.ravel()
+    k = int(round(fraction * flat.size))
+    mask = np.zeros(flat.size, bool)
+    if k > 0:
+        mask[np.argpartition(flat, flat.size - k)[flat.size - k:]] = True
+    return mask.reshape(noise.shape)
+
+
+def _noise(rng: np.random.Generator, shape: tuple[int, int], beta: float) -> np.ndarray:
+    """Periodic noise of ``shape`` (square textures only: the road texture is square)."""
+    if shape[0] != shape[1]:
+        raise WeatherError(f'road texture must be square, got {shape[1]}x{shape[0]}')
+    return tx.fbm(rng, shape[0], beta=beta)
+
+
+def apply_road_cover(texture_rgb: np.ndarray, cover: RoadCover,
+                     rng: np.random.Generator) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Blend wet / leaves / snow layers into a float RGB road texture (0..1, HxWx3).
+
+    The noise fields are always drawn (all three, in a fixed order), so adding one layer does
+    not change another layer's mask.
+
+    Returns:
+        The new texture (float32) and the mask of each layer (``wet``, ``leaves``, ``snow``).
+    """
+    shape = texture_rgb.shape[:2]
+    wet_noise = _noise(rng, shape, 2.6)      # large smooth puddles
+    leaf_noise = _noise(rng, shape, 1.6)     # small scattered patches
+    leaf_pick = _noise(rng, shape, 0.8)
+    snow_noise = _noise(rng, shape, 2.5)     # drifts
+    snow_grain = _noise(rng, shape, 0.4)
+    out = np.array(texture_rgb, dtype=np.float32, copy=True)
+    masks = {'wet': cover_mask(wet_noise, cover.wet),
+             'leaves': cover_mask(leaf_noise, cover.leaves),
+             'snow': cover_mask(snow_noise, cover.snow)}
+    wet = masks['wet']
+    out[wet] = out[wet] * WET_DARKENING + np.asarray(WET_SHEEN_RGB, np.float32)
+    leaves = masks['leaves']
+    if leaves.any():
+        palette = np.asarray(LEAF_COLOURS, np.float32)
+        # Rank, not value: every palette colour covers the same share of the leaves.
+        rank = np.empty(leaf_pick.size, np.int64)
+        rank[np.argsort(leaf_pick, axis=None)] = np.arange(leaf_pick.size)
+        index = (rank * len(palette) // leaf_pick.size).reshape(shape)
+        shade = 0.6 + 0.3 * leaf_noise[..., None]
+        colour = palette[index] * shade
+        out[leaves] = colour[leaves] * np.where(wet[leaves], 0.8, 1.0)[:, None]
+    snow = masks['snow']
+    if snow.any():
+        grain = 0.93 + 0.07 * snow_grain[..., None]
+        out[snow] = (np.asarray(SNOW_RGB, np.float32) * grain)[snow]
+    return np.clip(out, 0.0, 1.0), masks
+
+
+def road_material(cover: RoadCover, base: dict[str, float]) -> dict[str, float]:
+    """Material properties for the covered road: wetter is shinier, snow is matte-bright.
+
+    Each layer's properties are weighted by its fraction (layers overlapping in free-form
+    weather are renormalised), the rest of the road keeps ``base``.
+    """
+    props = dict(base)
+    total = cover.wet + cover.snow + cover.leaves
+    if total <= 0.0:
+        return props
+    scale = 1.0 / max(1.0, total)
+    dry = max(0.0, 1.0 - total)
+    for key, default, wet, snow, leaves in (('specular', 0.15, 0.75, 0.25, 0.08),
+                                            ('shininess', 0.2, 0.85, 0.15, 0.1)):
+        layered = scale * (wet * cover.wet + snow * cover.snow + leaves * cover.leaves)
+        props[key] = round(dry * props.get(key, default) + layered, 6)
+    return props

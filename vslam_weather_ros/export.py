@@ -100,15 +100,11 @@ def open_source(path: str | os.PathLike[str]) -> ExportSource:
 def _bag_source(path: Path) -> ExportSource:
     with bagfmt.open_bag(path) as reader:
         topics = reader.topics
-        custom = reader.custom_data
         for needed in (TOPICS.left_image, TOPICS.right_image, TOPICS.odom):
             if needed not in topics:
                 raise SequenceError(f'bag {path} has no {needed} topic (has: '
                                     f'{", ".join(sorted(topics)) or "none"})')
-        meta = _meta_from_custom(custom, path)
-        if meta is None:
-            meta = SequenceMeta(sequence_id=path.name.removesuffix('.mcap').removesuffix('_bag'),
-                                rig=_rig_from_bag(reader, path))
+        meta = bag_meta(reader)
         count = min(topics[TOPICS.left_image].count, topics[TOPICS.right_image].count)
     stats = RecordingStats()
 
@@ -127,6 +123,16 @@ def _bag_source(path: Path) -> ExportSource:
         assembler.finish()
 
     return ExportSource(path, 'bag', meta, count, frames, None, stats)
+
+
+def bag_meta(reader: bagfmt.BagReader) -> SequenceMeta:
+    """The sequence description a bag carries (our exports), else one from its CameraInfo."""
+    path = reader.path
+    meta = _meta_from_custom(reader.custom_data, path)
+    if meta is None:
+        meta = SequenceMeta(sequence_id=path.name.removesuffix('.mcap').removesuffix('_bag'),
+                            rig=_rig_from_bag(reader, path))
+    return meta
 
 
 def _meta_from_custom(custom: dict[str, str], path: Path) -> SequenceMeta | None:

@@ -1,0 +1,115 @@
+"""ParticleHook: seeded, history-free particle fields and the mjvGeom structured view."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from vslam_weather_ros.errors import SceneError
+from vslam_weather_ros.sim.particles import BOX_FORWARD_M, geom_view, GEOM_DTYPE, ParticleHook
+from vslam_weather_ros.sim.weather_model import particles_for, ParticleSpecies
+from vslam_weather_ros.weather import WeatherParams
+
+XML = """<mujoco><worldbody><body name="car" mocap="true" pos="3 1 0">
+<camera name="left_camera" pos="0 0.26 1.9" xyaxes="0 -1 0 0 0 1"/>
+<camera name="right_camera" pos="0 -0.26 1.9" xyaxes="0 -1 0 0 0 1"/>
+</body><geom type="plane" size="10 10 1"/></worldbody></mujoco>"""
+ALL = WeatherParams(rain=1.0, snow=1.0, leaves=1.0, dust=1.0)
+
+
+def _model_data(time_s: float = 0.0) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    model = mujoco.MjModel.from_xml_string(XML)
+    data = mujoco.MjData(model)
+    data.time = time_s
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def test_geom_dtype_matches_the_bindings() -> None:
+    model, _ = _model_data()
+    scene = mujoco.MjvScene(model, maxgeom=8)
+    view = geom_view(scene)
+    assert view.dtype == GEOM_DTYPE and view.shape == (8,)
+    view['pos'][3] = (1.5, -2.0, 3.25)
+    view['rgba'][3] = (0.1, 0.2, 0.3, 0.4)
+    view['type'][3] = int(mujoco.mjtGeom.mjGEOM_BOX)
+    view['camdist'][3] = 7.5
+    view['transparent'][3] = 1
+    geom = scene.geoms[3]
+    assert np.allclose(geom.pos, (1.5, -2.0, 3.25))
+    assert np.allclose(geom.rgba, (0.1, 0.2, 0.3, 0.4))
+    assert geom.type == mujoco.mjtGeom.mjGEOM_BOX
+    assert geom.camdist == pytest.approx(7.5) and geom.transparent == 1
+
+
+def test_positions_are_a_pure_function_of_seed_and_time() -> None:
+    species = particles_for(ALL)
+    model, data = _model_data()
+    a = ParticleHook(species, seed=9)
+    b = ParticleHook(species, seed=9)
+    for t in (0.0, 0.5, 1.0):       # a walks through time, b jumps straight to the end
+        data.time = t
+        first = a.world_particles(data)
+    data.time = 1.0
+    jumped = b.world_particles(data)
+    for (pa, ra), (pb, rb) in zip(first, jumped):
+        assert np.array_equal(pa, pb) and np.array_equal(ra, rb)
+    other = ParticleHook(species, seed=10).world_particles(data)
+    assert not np.array_equal(other[0][0], jumped[0][0])
+
+
+def test_particles_move_continuously_and_stay_in_the_box() -> None:
+    species = particles_for(WeatherParams(snow=1.0))
+    model, data = _model_data()
+    hook = ParticleHook(species, seed=1)
+    data.time = 2.0
+    p0 = hook.world_particles(data)[0][0].copy()
+    data.time = 2.0 + 1 / 30
+    p1 = hook.world_particles(data)[0][0]
+    step = np.linalg.norm(p1 - p0, axis=1)
+    box = np.asarray(species[0].box_m)
+    # All but the few that wrapped around moved by about |v| / 30 (snow: ~1.6 m/s + sway).
+    assert np.median(step) < 0.2 and np.mean(step < 0.3) > 0.97
+    centre = hook.box_centre(data)
+    assert np.all(np.abs(p1 - centre) <= box / 2 + 1e-9)
+    cams = data.cam_xpos.mean(axis=0)
+    assert np.linalg.norm(centre[:2] - cams[:2]) == pytest.approx(BOX_FORWARD_M)
+
+
+def test_each_camera_gets_only_its_visible_particles_appended() -> None:
+    model, data = _model_data(1.0)
+    hook = ParticleHook(particles_for(ALL), seed=2)
+    scene = mujoco.MjvScene(model, maxgeom=5000)
+    option, cam = mujoco.MjvOption(), mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+    counts = []
+    for cam_id, name in enumerate(('left_camera', 'right_camera')):
+        cam.fixedcamid = cam_id
+        mujoco.mjv_updateScene(model, data, option, None, cam, mujoco.mjtCatBit.mjCAT_ALL, scene)
+        before = scene.ngeom
+        hook.add_geoms(scene, name, data)
+        added = geom_view(scene)[before:scene.ngeom]
+        counts.append(len(added))
+        assert len(added) > 100
+        # Every added geom is in front of this camera (camera looks along -z of cam_xmat).
+        rel = added['pos'] - data.cam_xpos[cam_id]
+        forward = -data.cam_xmat[cam_id].reshape(3, 3)[:, 2]
+        assert np.all(rel @ forward > 0)
+        assert set(np.unique(added['category'])) == {int(mujoco.mjtCatBit.mjCAT_DECOR)}
+    total = sum(sp.count for sp in particles_for(ALL))
+    assert max(counts) < total  # frustum culling did something
+    with pytest.raises(SceneError, match='no camera'):
+        ParticleHook(particles_for(ALL), seed=2, camera_names=('nope',)).add_geoms(
+            scene, 'nope', data)
+
+
+def test_full_scene_drops_farthest_not_crashes() -> None:
+    model, data = _model_data(0.5)
+    sp = ParticleSpecies(kind='snow', count=400, box_m=(6.0, 6.0, 4.0), size_m=(0.01,) * 3,
+                         velocity_mps=(0.0, 0.0, -1.0))
+    hook = ParticleHook([sp], seed=0)
+    scene = mujoco.MjvScene(model, maxgeom=20)
+    scene.ngeom = 0
+    hook.add_geoms(scene, 'left_camera', data)
+    assert scene.ngeom == 20 and hook.dropped > 0

@@ -1,0 +1,92 @@
+"""Road cover: exact covered fractions, measured on the texture and in the built world."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from vslam_weather_ros.errors import WeatherError
+from vslam_weather_ros.sim import textures as tx
+from vslam_weather_ros.sim.road_cover import apply_road_cover, cover_mask, road_material
+from vslam_weather_ros.sim.weather_model import RoadCover
+from vslam_weather_ros.sim.world import build_world
+from vslam_weather_ros.weather import WeatherParams
+
+LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def _base(size: int = 256) -> np.ndarray:
+    return tx.road(np.random.default_rng(0), size=size, width_m=10.0, length_m=20.0)
+
+
+def _measured(layer: str, base: np.ndarray, out: np.ndarray) -> float:
+    """Covered fraction judged from the pixels alone (not from the masks)."""
+    lum_b, lum_o = base.mean(axis=2), out.mean(axis=2)
+    if layer == 'wet':
+        return float(np.mean(lum_o < 0.85 * lum_b))
+    if layer == 'snow':
+        return float(np.mean((out.min(axis=2) > 0.8) & (out[..., 2] > out[..., 0])
+                             & (np.abs(out - base).max(axis=2) > 0.02)))
+    # leaves: saturated warm colour where the asphalt/markings were not
+    return float(np.mean((out[..., 0] - out[..., 2] > 0.12) & (np.abs(out - base).max(axis=2)
+                                                             > 0.02)))
+
+
+def test_cover_mask_is_exact() -> None:
+    noise = np.random.default_rng(1).random((64, 64))
+    for level in LEVELS:
+        assert cover_mask(noise, level).sum() == round(level * 64 * 64)
+    with pytest.raises(WeatherError, match='outside'):
+        cover_mask(noise, 1.5)
+
+
+@pytest.mark.parametrize('layer', ['wet', 'snow', 'leaves'])
+def test_measured_fraction_within_5_percent(layer: str) -> None:
+    base = _base()
+    for level in LEVELS:
+        out, masks = apply_road_cover(base, RoadCover(**{layer: level}),
+                                      np.random.default_rng(5))
+        assert masks[layer].mean() == pytest.approx(level, abs=1e-3)
+        measured = _measured(layer, base, out)
+        assert abs(measured - level) <= 0.05, (layer, level, measured)
+
+
+def test_layers_are_seeded_and_independent() -> None:
+    base = _base(128)
+    a, ma = apply_road_cover(base, RoadCover(wet=0.5), np.random.default_rng(3))
+    b, _ = apply_road_cover(base, RoadCover(wet=0.5), np.random.default_rng(3))
+    c, mc = apply_road_cover(base, RoadCover(wet=0.5, snow=0.25), np.random.default_rng(3))
+    assert np.array_equal(a, b)
+    assert np.array_equal(ma['wet'], mc['wet'])  # adding snow does not move the puddles
+    d, _ = apply_road_cover(base, RoadCover(wet=0.5), np.random.default_rng(4))
+    assert not np.array_equal(a, d)
+
+
+def test_wet_road_is_darker_and_shinier() -> None:
+    dry = road_material(RoadCover(), {'specular': 0.15, 'shininess': 0.2})
+    wet = road_material(RoadCover(wet=1.0), {'specular': 0.15, 'shininess': 0.2})
+    assert wet['specular'] > 2 * dry['specular'] and wet['shininess'] > dry['shininess']
+    base = _base(128)
+    out, _ = apply_road_cover(base, RoadCover(wet=1.0), np.random.default_rng(0))
+    assert out.mean() < 0.7 * base.mean()
+
+
+def _texture(model: mujoco.MjModel, name: str) -> np.ndarray:
+    tex = model.texture(name)
+    adr, h, w, c = int(tex.adr[0]), int(tex.height[0]), int(tex.width[0]), int(tex.nchannel[0])
+    return model.tex_data[adr:adr + h * w * c].reshape(h, w, c)
+
+
+def test_built_world_road_cover_and_other_textures_untouched() -> None:
+    clear = build_world('urban', seed=4).spec.compile()
+    wet = build_world('urban', seed=4, weather=WeatherParams(road_wetness=0.5)).spec.compile()
+    road_clear = _texture(clear, 'road').astype(np.float32) / 255.0
+    road_wet = _texture(wet, 'road').astype(np.float32) / 255.0
+    measured = _measured('wet', road_clear, road_wet)
+    assert abs(measured - 0.5) <= 0.05, measured
+    for name in ('grass', 'sidewalk', 'facade0'):
+        assert np.array_equal(_texture(clear, name), _texture(wet, name)), name
+    mat_clear = clear.material('road_leg0')
+    mat_wet = wet.material('road_leg0')
+    assert mat_wet.specular[0] > mat_clear.specular[0]

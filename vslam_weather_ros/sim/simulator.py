@@ -19,8 +19,6 @@ every capture falls exactly on a step boundary.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-import importlib
-import importlib.util
 import math
 from typing import Any, Callable, Iterator, Protocol, Sequence
 
@@ -32,6 +30,7 @@ from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import base_flu_to_body_ned, Pose
 from vslam_weather_ros.sim.route import Route, route_for, RouteController, StepEvent
 from vslam_weather_ros.sim.vehicle import add_car, CarControl, CarHandles, CarParams
+from vslam_weather_ros.sim.world import set_offscreen_size
 from vslam_weather_ros.weather import WeatherParams
 
 #: 2023-11-14T22:13:20Z: a fixed, recognisable epoch so stamps are the same in every run.
@@ -109,23 +108,19 @@ class SimFrame:
     T_ned_body: Pose  # noqa: N815 - car pose, AirSim NED, origin at the start
     speed_mps: float
     route_step: int
-    buffers: Any | None  # render.StereoFrameBuffers
+    #: ``render.StereoFrameBuffers``, reused: valid until the next frame is requested.
+    buffers: Any | None
 
 
 def weather_hooks(model: mujoco.MjModel, rig: StereoRig, weather: WeatherParams,
                   seed: int) -> tuple[Sequence[Any], Sequence[Any]]:
-    """The default hook factory: the weather package's hooks, or none in clear weather.
+    """The default hook factory: :func:`vslam_weather_ros.sim.effects.build_hooks`.
 
-    ``vslam_weather_ros.sim.effects.build_hooks`` (weather issue) is used when it exists, so
-    weather plugs in without touching the loop; its errors are not swallowed.
+    Clear weather gives no hooks; imported lazily so physics-only runs never load the effects.
     """
-    if importlib.util.find_spec('vslam_weather_ros.sim.effects') is None:
-        return (), ()
-    module = importlib.import_module('vslam_weather_ros.sim.effects')
-    build = getattr(module, 'build_hooks', None)
-    if build is None:
-        return (), ()
-    return build(model, rig, weather, seed)
+    from vslam_weather_ros.sim.effects import build_hooks
+
+    return build_hooks(model, rig, weather, seed)
 
 
 def _default_world_builder() -> WorldBuilder:
@@ -164,9 +159,7 @@ class Simulator:
         spec.option.timestep = config.period_ns * 1e-9 / self.steps_per_frame
         # Implicit in velocity: the handbrake and steering servo dampers are stiff at 2 ms.
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-        glob = spec.visual.global_
-        glob.offwidth = max(int(glob.offwidth), config.rig.width)
-        glob.offheight = max(int(glob.offheight), config.rig.height)
+        set_offscreen_size(spec, config.rig.width, config.rig.height)
         try:
             self.model = spec.compile()
         except Exception as err:  # MuJoCo raises ValueError with its compiler message
@@ -177,15 +170,15 @@ class Simulator:
         self._origin_flu = np.zeros(3)
         self._renderer = None
         if config.render:
-            from vslam_weather_ros.sim.render import StereoRenderer
+            from vslam_weather_ros.sim.render import StereoFrameBuffers, StereoRenderer
 
             factory = hook_factory or weather_hooks
             scene_hooks, image_hooks = factory(self.model, config.rig, config.weather,
                                                config.seed)
-            self._renderer = StereoRenderer(self.model, config.rig,
-                                            camera_names=self.car.camera_names,
+            self._renderer = StereoRenderer(self.model, config.rig, self.car.camera_names,
                                             scene_hooks=tuple(scene_hooks),
                                             image_hooks=tuple(image_hooks))
+            self._buffers = StereoFrameBuffers.allocate(config.rig.width, config.rig.height)
         self._settle()
 
     # ------------------------------------------------------------------ physics
@@ -232,7 +225,8 @@ class Simulator:
         cfg = self.config
         index = 0
         while True:
-            buffers = self._renderer.render(self.data) if self._renderer is not None else None
+            buffers = (self._renderer.render(self.data, self._buffers)
+                       if self._renderer is not None else None)
             yield SimFrame(index, cfg.stamp_ns(index), self.pose_ned(),
                            self.control.speed_mps(self.data), self.controller.step_index,
                            buffers)

@@ -31,16 +31,14 @@ import math
 import mujoco
 import numpy as np
 
-from vslam_weather_ros.camera import CAMERAS, StereoRig
+from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SceneError
-from vslam_weather_ros.frames import matrix_to_quat, vec_ned_to_flu
+from vslam_weather_ros.sim.render import add_stereo_cameras
 
 CAR_BODY = 'car'
 CAMERA_NAMES: dict[str, str] = {'left': 'left_camera', 'right': 'right_camera'}
 #: Geom group of every car geom; MuJoCo's default ``mjvOption`` draws groups 0-2 only.
 CAR_GEOM_GROUP = 3
-#: Camera frame (x right, y up, looking along -z) in FLU body axes: looks along body +x.
-R_BODY_MJCAMERA = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
 @dataclass(frozen=True)
@@ -249,10 +247,7 @@ def add_car(spec: mujoco.MjSpec, rig: StereoRig, *,
         brake.ctrlrange = [0.0, 1.0]
         brakes.append(brake.name)
 
-    quat_body_cam = matrix_to_quat(R_BODY_MJCAMERA)
-    for cam in CAMERAS:
-        car.add_camera(name=CAMERA_NAMES[cam], pos=vec_ned_to_flu(rig.mount_ned(cam)).tolist(),
-                       quat=quat_body_cam.tolist(), fovy=rig.fovy_deg)
+    add_stereo_cameras(car, rig, (CAMERA_NAMES['left'], CAMERA_NAMES['right']))
     return CarHandles(body=CAR_BODY, camera_names=(CAMERA_NAMES['left'], CAMERA_NAMES['right']),
                       motors=tuple(motors), steering=tuple(steering), brakes=tuple(brakes),
                       params=p)

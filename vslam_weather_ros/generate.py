@@ -1,0 +1,270 @@
+"""Offline generation: drive a route in the simulator and write a native sequence folder.
+
+``generate_sequence`` is the library function behind ``ros2 run vslam_weather_ros generate``: it
+builds a :class:`~vslam_weather_ros.sim.simulator.Simulator` for a sequence (world + weather),
+and streams every capture into :class:`~vslam_weather_ros.formats.native.SequenceWriter`.
+The writer encodes PNGs on worker threads (OpenCV releases the GIL), so the next frame renders
+on one core while the previous one is compressed on the other; it writes into a hidden
+``.<name>.partial-*`` folder and renames it at the end, so an interrupted run (Ctrl-C, a crash,
+a killed job) never leaves a half sequence under the final name.
+
+``generate_many`` runs a list of sequences, in parallel local processes (``jobs``), after taking
+this machine's deterministic share of the list (``shard``), which is how the 36-sequence catalog
+is spread over a SLURM array or a Kubernetes indexed Job (``docs/simulation.md``).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import as_completed, ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+import functools
+import multiprocessing
+import os
+from pathlib import Path
+import time
+from typing import Any, Callable, Sequence
+
+from vslam_weather_ros import __version__
+from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.catalog import SequenceSpec
+from vslam_weather_ros.errors import ParameterError, SequenceError, VslamWeatherError
+from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter
+from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, drive_route, SimConfig, Simulator
+from vslam_weather_ros.weather import WeatherParams
+
+
+@dataclass(frozen=True)
+class GenerationOptions:
+    """How to generate (the same for every sequence of a batch).
+
+    Attributes:
+        seed: world/texture/particle seed; all weathers of a world share it so they share the
+            scene, the route, the poses and the stamps.
+        rig: resolution (intrinsics scale with it).
+        rate_hz: captures per second of simulated time.
+        epoch_ns: stamp of frame 0.
+        max_frames: stop early (None: the whole route).
+        overwrite: replace an existing sequence (only once the new one is complete).
+        skip_existing: leave an existing sequence alone and report it as skipped.
+        write_depth: also write ``depth/`` (uint16 PNG, millimetres).
+        png_level: zlib level 0-9 of the RGB PNGs.
+        workers: PNG encoder threads per sequence.
+    """
+
+    seed: int = 0
+    rig: StereoRig = field(default_factory=StereoRig)
+    rate_hz: float = 30.0
+    epoch_ns: int = DEFAULT_EPOCH_NS
+    max_frames: int | None = None
+    overwrite: bool = False
+    skip_existing: bool = False
+    write_depth: bool = False
+    png_level: int = 1
+    workers: int = 2
+
+    def sim_config(self, spec: SequenceSpec, *, render: bool = True) -> SimConfig:
+        return SimConfig(world=spec.world, seed=self.seed, weather=spec.weather, rig=self.rig,
+                         rate_hz=self.rate_hz, epoch_ns=self.epoch_ns,
+                         max_frames=self.max_frames, render=render)
+
+
+@dataclass(frozen=True)
+class GenerationResult:
+    """What one sequence run produced."""
+
+    sequence_id: str
+    path: Path
+    frames: int
+    seconds: float
+    route_completed: bool
+    route_length_m: float
+    skipped: bool = False
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else 0.0
+
+
+def _route_frame_count(config: SimConfig) -> int:
+    """Frames of a whole route (physics only, ~2 s): the progress bar's total and ETA.
+
+    Weather never changes physics, so one drive per (world, seed, rate) serves every weather.
+    """
+    return _cached_frame_count(replace(config, weather=WeatherParams(), render=False,
+                                       max_frames=None))
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_frame_count(config: SimConfig) -> int:
+    return drive_route(config).frame_count
+
+
+def _meta(spec: SequenceSpec, options: GenerationOptions, sim: Simulator) -> SequenceMeta:
+    return SequenceMeta(
+        sequence_id=spec.id, world=spec.world, weather=spec.weather, seed=options.seed,
+        rig=options.rig, rate_hz=options.rate_hz, epoch_ns=options.epoch_ns,
+        software_version=__version__,
+        extra={
+            'catalog': {'family': spec.family, 'level': spec.level},
+            'route': sim.route.as_dict(),
+            'vehicle': asdict(sim.car.params),
+            'physics': {'timestep_s': float(sim.model.opt.timestep),
+                        'steps_per_frame': sim.steps_per_frame,
+                        'settle_s': sim.config.settle_s,
+                        'qw_mode': sim.controller.qw_mode},
+            'generator': {'png_level': options.png_level, 'max_frames': options.max_frames},
+        })
+
+
+def _route_summary(sim: Simulator, length_m: float, frames: int) -> dict[str, Any]:
+    return {**sim.route.as_dict(), 'length_m': round(length_m, 3), 'frames': frames,
+            'completed': sim.controller.finished,
+            'step_ends': [{'step': e.step + 1, 'time_s': round(e.time_s, 4),
+                           'value': round(e.value, 6),
+                           'position_ned': [round(v, 4) for v in e.position_ned]}
+                          for e in sim.events]}
+
+
+def generate_sequence(spec: SequenceSpec, out_dir: str | os.PathLike[str],
+                      options: GenerationOptions | None = None, *, progress: bool = True,
+                      progress_position: int | None = None,
+                      sim_factory: Callable[..., Simulator] = Simulator) -> GenerationResult:
+    """Generate one sequence into ``out_dir / spec.id``.
+
+    Args:
+        spec: what to drive (world) and render (weather); from ``catalog``.
+        out_dir: parent folder (the data root by default in the CLI).
+        options: seed, resolution, limits, overwrite policy.
+        progress: show a tqdm bar (frames, fps, ETA) on stderr.
+        progress_position: bar row when several run in parallel.
+        sim_factory: builds the simulator from a :class:`SimConfig` (tests inject worlds).
+
+    Raises:
+        SequenceError: the output exists (without ``overwrite``) or cannot be written.
+        SceneError: the world cannot be built or the car cannot finish the route.
+    """
+    opts = options or GenerationOptions()
+    path = Path(out_dir) / spec.id
+    if path.exists() and not opts.overwrite:
+        if opts.skip_existing:
+            return GenerationResult(spec.id, path, 0, 0.0, False, 0.0, skipped=True)
+        raise SequenceError(f'{path} already exists; refusing to overwrite '
+                            '(pass --overwrite or --skip-existing)')
+    config = opts.sim_config(spec)
+    total = opts.max_frames if opts.max_frames is not None else None
+    if total is None and progress and sim_factory is Simulator:
+        total = _route_frame_count(config)
+    from tqdm import tqdm
+
+    start = time.perf_counter()
+    length_m = 0.0
+    previous = None
+    with sim_factory(config) as sim, SequenceWriter(
+            path, meta=_meta(spec, opts, sim), overwrite=opts.overwrite,
+            png_level=opts.png_level, write_depth=opts.write_depth,
+            workers=opts.workers) as writer, tqdm(
+                total=total, unit='frame', desc=spec.id, disable=not progress,
+                position=progress_position, leave=progress_position is None,
+                dynamic_ncols=True) as bar:
+        for frame in sim:
+            buf = frame.buffers
+            writer.write(frame.stamp_ns, buf.left_rgb, buf.right_rgb, frame.T_ned_body,
+                         buf.left_depth_m if opts.write_depth else None,
+                         buf.right_depth_m if opts.write_depth else None)
+            position = frame.T_ned_body.position
+            if previous is not None:
+                length_m += float(((position - previous) ** 2).sum() ** 0.5)
+            previous = position
+            bar.update(1)
+        frames = writer.frame_count
+        writer.meta = replace(writer.meta, extra={**writer.meta.extra,
+                                                  'route': _route_summary(sim, length_m, frames)})
+    seconds = time.perf_counter() - start
+    return GenerationResult(spec.id, path, frames, seconds, sim.controller.finished, length_m)
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``K/N`` -> (K, N) with 0 <= K < N (K is 0-based, like SLURM and Kubernetes indices)."""
+    k_text, sep, n_text = str(text).partition('/')
+    try:
+        k, n = int(k_text), int(n_text)
+    except ValueError:
+        k = n = -1
+    if not sep or n < 1 or not 0 <= k < n:
+        raise ParameterError(f'--shard {text!r} must be K/N with 0 <= K < N (K is 0-based), '
+                             'e.g. --shard 0/4')
+    return k, n
+
+
+def shard_specs(specs: Sequence[SequenceSpec], shard: tuple[int, int] | None
+                ) -> list[SequenceSpec]:
+    """This shard's share: every N-th id from K, in list order (same list -> same split)."""
+    if shard is None:
+        return list(specs)
+    k, n = shard
+    return [spec for i, spec in enumerate(specs) if i % n == k]
+
+
+def _worker(spec: SequenceSpec, out_dir: str, options: GenerationOptions,
+            position: int) -> GenerationResult:
+    return generate_sequence(spec, out_dir, options, progress=True, progress_position=position)
+
+
+@dataclass(frozen=True)
+class BatchOutcome:
+    results: tuple[GenerationResult, ...]
+    failures: tuple[tuple[str, str], ...]  # (sequence id, one-line reason)
+
+
+def generate_many(specs: Sequence[SequenceSpec], out_dir: str | os.PathLike[str],
+                  options: GenerationOptions | None = None, *, jobs: int = 1,
+                  progress: bool = True,
+                  on_result: Callable[[GenerationResult], None] | None = None,
+                  on_failure: Callable[[str, str], None] | None = None) -> BatchOutcome:
+    """Generate several sequences; ``jobs`` > 1 runs them in separate processes.
+
+    A failing sequence (e.g. one that already exists) is reported and the others go on; the
+    caller turns failures into the exit code.  Each process renders with its own OpenGL
+    context; on a 2-core machine ``jobs=1`` is already CPU-bound (renderer + encoder threads).
+    """
+    opts = options or GenerationOptions()
+    if jobs < 1:
+        raise ParameterError(f'--jobs {jobs} must be >= 1')
+    results: list[GenerationResult] = []
+    failures: list[tuple[str, str]] = []
+
+    def done(result: GenerationResult) -> None:
+        results.append(result)
+        if on_result:
+            on_result(result)
+
+    def failed(seq_id: str, err: BaseException) -> None:
+        failures.append((seq_id, str(err)))
+        if on_failure:
+            on_failure(seq_id, str(err))
+
+    if jobs == 1 or len(specs) <= 1:
+        for spec in specs:
+            try:
+                done(generate_sequence(spec, out_dir, opts, progress=progress))
+            except VslamWeatherError as err:
+                failed(spec.id, err)
+        return BatchOutcome(tuple(results), tuple(failures))
+    # spawn: a fresh interpreter per worker, no GL/EGL state inherited from the parent.
+    context = multiprocessing.get_context('spawn')
+    with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=context) as pool:
+        futures = {pool.submit(_worker, spec, str(out_dir), opts, i % jobs): spec
+                   for i, spec in enumerate(specs)}
+        for fut in as_completed(futures):
+            spec = futures[fut]
+            try:
+                done(fut.result())
+            except VslamWeatherError as err:
+                failed(spec.id, err)
+    order = {spec.id: i for i, spec in enumerate(specs)}
+    results.sort(key=lambda r: order[r.sequence_id])
+    return BatchOutcome(tuple(results), tuple(failures))
+
+
+__all__ = ['BatchOutcome', 'GenerationOptions', 'GenerationResult',
+           'generate_many', 'generate_sequence', 'parse_shard', 'shard_specs']

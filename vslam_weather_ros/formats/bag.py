@@ -267,6 +267,12 @@ class BagWriter:
             offered_qos_profiles=[p.to_rosbags() for p in profiles])
         self.counts[topic] = 0
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A ``custom_data`` entry of metadata.yaml (until :meth:`close`)."""
+        if self._writer is None:
+            raise RecorderError(f'bag {self.path} is not open')
+        self._writer.set_custom_data(key, value)
+
     def has_topic(self, topic: str) -> bool:
         return topic in self._connections
 

@@ -12,6 +12,7 @@ line only after both images are on disk).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import json
 import os
 from pathlib import Path
 from typing import Any, Sequence
@@ -194,6 +195,8 @@ class Recorder:
 
     def _close_bag(self) -> None:
         if self._bag is not None:
+            self._bag.set_custom_data('vslam_weather_ros.recording',
+                                      json.dumps(self.stats.as_dict(), sort_keys=True))
             self._bag.close()
 
     def _close_native(self) -> None:

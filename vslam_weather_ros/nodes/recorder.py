@@ -1,0 +1,285 @@
+"""``ros2 run vslam_weather_ros recorder --out NAME [--format mcap|native|both] [--topics ...]``.
+
+A thin adapter over :class:`vslam_weather_ros.recording.session.Recorder`: raw subscriptions
+(``raw=True``: the bytes DDS delivered, never deserialized here) feed the core, which appends
+them to the MCAP and, for native output, decodes images/odometry into the sequence folder.
+
+QoS adapts to the publishers, as ``ros2 bag record`` does: each topic is subscribed once a
+publisher is seen, reliable when every publisher is reliable (lossless), best effort otherwise
+(a reliable subscription would not match a best-effort publisher), transient-local when every
+publisher is; the publishers' offered profiles go into the bag.  ``qos`` forces one reliability
+instead.  Publishers that start sending before discovery completes should wait for subscribers
+(the player's ``--wait-for-subscribers 1``).
+
+SIGINT/SIGTERM: the recorder stops taking messages, finishes every queued PNG, writes the MCAP
+summary and ``metadata.yaml``, and prints one summary line (arrived/written/dropped and why).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, fields
+import json
+from pathlib import Path
+import sys
+import time
+from typing import Any, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from vslam_weather_ros.errors import ParameterError, RecorderError
+from vslam_weather_ros.formats.bag import BagOptions, check_type, QosSpec
+from vslam_weather_ros.nodes.runtime import run_node
+from vslam_weather_ros.recording.session import FORMATS, Recorder, RecorderConfig
+from vslam_weather_ros.ros import messages
+from vslam_weather_ros.topics import TOPIC_TYPES
+
+PROG = 'recorder'
+DEFAULT_TOPICS = tuple(TOPIC_TYPES)
+
+
+@dataclass(frozen=True)
+class RecorderParams:
+    """Every recorder parameter with its default (``config/recorder.yaml`` mirrors these).
+
+    Attributes:
+        out: output name (see ``RecorderConfig.out``); required.
+        format: ``mcap``, ``native`` or ``both``.
+        topics: comma-separated topics, each ``/name`` or ``/name:pkg/msg/Type``; '' = the
+            player's topics (stereo images and infos, ground-truth odometry, /clock).
+        qos: ``auto`` (adapt to publishers), ``reliable`` or ``best_effort``.
+        depth: subscription history depth (a deep queue absorbs disk hiccups).
+        compression: MCAP chunk compression ``none`` or ``zstd``.
+        chunk_kib: MCAP chunk size; a crash loses at most the pending chunk.
+        flush_interval: seconds between forced chunk flushes (slow topics reach the disk).
+        png_level, workers: native PNG zlib level and encoder workers.
+        discovery_timeout: seconds to wait for a publisher to learn an undeclared type.
+        duration: stop after this many seconds (0 = until SIGINT/SIGTERM).
+        sequence_id: written into sequence.yaml / the bag's custom data.
+    """
+
+    out: str = ''
+    format: str = 'mcap'
+    topics: str = ''
+    qos: str = 'auto'
+    depth: int = 100
+    compression: str = 'none'
+    chunk_kib: int = 1024
+    flush_interval: float = 1.0
+    png_level: int = 1
+    workers: int = 2
+    discovery_timeout: float = 5.0
+    duration: float = 0.0
+    sequence_id: str = ''
+
+    def __post_init__(self) -> None:
+        if not self.out:
+            raise ParameterError('parameter out: give the output name (--out NAME)')
+        if self.format not in FORMATS:
+            raise ParameterError(f'parameter format: {self.format!r} is not one of '
+                                 f'{", ".join(FORMATS)}')
+        if self.qos not in ('auto', 'reliable', 'best_effort'):
+            raise ParameterError(f'parameter qos: {self.qos!r}: auto, reliable or best_effort')
+        for name in ('depth', 'chunk_kib', 'workers'):
+            if getattr(self, name) < 1:
+                raise ParameterError(f'parameter {name}: {getattr(self, name)} must be >= 1')
+        for name in ('flush_interval', 'discovery_timeout', 'duration'):
+            if getattr(self, name) < 0:
+                raise ParameterError(f'parameter {name}: {getattr(self, name)} must be >= 0')
+
+    def topic_types(self) -> dict[str, str | None]:
+        """Topic -> declared type (None: learn it from the graph)."""
+        if not self.topics.strip():
+            return dict(TOPIC_TYPES)
+        out: dict[str, str | None] = {}
+        for item in self.topics.split(','):
+            item = item.strip()
+            if not item:
+                continue
+            name, _, msgtype = item.partition(':')
+            if not name.startswith('/'):
+                raise ParameterError(f'parameter topics: {name!r} is not an absolute topic name')
+            out[name] = msgtype or TOPIC_TYPES.get(name)
+        if not out:
+            raise ParameterError('parameter topics: no topic given')
+        return out
+
+    def recorder_config(self) -> RecorderConfig:
+        return RecorderConfig(
+            out=Path(self.out).expanduser(), fmt=self.format,
+            bag=BagOptions(compression=self.compression, chunk_size_bytes=self.chunk_kib * 1024,
+                           flush_interval_s=self.flush_interval),
+            png_level=self.png_level, workers=self.workers, sequence_id=self.sequence_id)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG, description='Record the stereo/ground-truth topics to rosbag2 MCAP and/or a '
+        'native sequence folder. Flags override ROS parameters (--ros-args -p name:=value).')
+    p.add_argument('--out', help='output name (both: NAME = native folder, NAME_bag = bag)')
+    p.add_argument('--format', choices=FORMATS)
+    p.add_argument('--topics', nargs='+', metavar='TOPIC[:TYPE]',
+                   help="topics to record (default: the player's)")
+    p.add_argument('--qos', choices=('auto', 'reliable', 'best_effort'))
+    p.add_argument('--depth', type=int)
+    p.add_argument('--compression', choices=('none', 'zstd'))
+    p.add_argument('--chunk-kib', type=int)
+    p.add_argument('--flush-interval', type=float, metavar='S')
+    p.add_argument('--png-level', type=int)
+    p.add_argument('--workers', type=int)
+    p.add_argument('--discovery-timeout', type=float, metavar='S')
+    p.add_argument('--duration', type=float, metavar='S', help='stop after S seconds')
+    p.add_argument('--sequence-id')
+    return p
+
+
+def cli_overrides(argv: Sequence[str]) -> list[Parameter]:
+    args = build_parser().parse_args(list(argv))
+    out = []
+    for f in fields(RecorderParams):
+        value = getattr(args, f.name, None)
+        if value is None:
+            continue
+        if f.name == 'topics':
+            value = ','.join(value)
+        out.append(Parameter(f.name, value=value))
+    return out
+
+
+def _qos_spec(profile: QoSProfile) -> QosSpec:
+    return QosSpec(
+        'best_effort' if profile.reliability == ReliabilityPolicy.BEST_EFFORT else 'reliable',
+        'transient_local' if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        else 'volatile',
+        max(int(profile.depth), 0),
+        'keep_all' if profile.history == HistoryPolicy.KEEP_ALL else 'keep_last')
+
+
+class RecorderNode(Node):
+    """Subscribes raw to each topic once its publishers are known; :meth:`run` spins."""
+
+    def __init__(self, argv: Sequence[str]) -> None:
+        super().__init__(PROG, parameter_overrides=cli_overrides(argv))
+        self.params = self._read_params()
+        self._wanted = self.params.topic_types()
+        for topic, msgtype in self._wanted.items():
+            if msgtype is not None:
+                self._check_type(topic, msgtype)
+        self.recorder = Recorder(self.params.recorder_config())
+        self._subs: dict[str, Any] = {}
+        self._started = time.monotonic()
+        self._log = self.get_logger()
+        outs = ', '.join(str(p) for p in self.recorder.outputs)
+        self._log.info(f'recording {len(self._wanted)} topics to {outs} '
+                       f'(qos {self.params.qos})')
+        self.create_timer(0.05, self._discover)
+        self._discover()
+
+    def _read_params(self) -> RecorderParams:
+        values = {}
+        for f in fields(RecorderParams):
+            try:
+                self.declare_parameter(f.name, f.default)
+            except Exception as err:  # noqa: BLE001 - rclpy's type errors: one line
+                raise ParameterError(f'parameter {f.name}: {err}') from err
+            values[f.name] = self.get_parameter(f.name).value
+        return RecorderParams(**values)
+
+    @staticmethod
+    def _check_type(topic: str, msgtype: str) -> Any:
+        check_type(msgtype, topic)
+        try:
+            return messages.message_class(msgtype)
+        except ParameterError as err:
+            raise RecorderError(f'topic {topic}: {err}') from err
+
+    def _discover(self) -> None:
+        """Subscribe to topics whose publishers appeared; learn undeclared types."""
+        graph = None
+        for topic, msgtype in self._wanted.items():
+            if topic in self._subs:
+                continue
+            pubs = self.get_publishers_info_by_topic(topic)
+            if msgtype is None:
+                graph = graph if graph is not None else dict(self.get_topic_names_and_types())
+                types = graph.get(topic)
+                if not types:
+                    if time.monotonic() - self._started > self.params.discovery_timeout:
+                        raise RecorderError(
+                            f'topic {topic}: type unknown (not a default topic and no publisher '
+                            f'seen in {self.params.discovery_timeout:g} s); give it as '
+                            f'{topic}:pkg/msg/Type')
+                    continue
+                msgtype = self._wanted[topic] = types[0]
+            if not pubs and self.params.qos == 'auto':
+                continue
+            self._subscribe(topic, msgtype, pubs)
+
+    def _subscribe(self, topic: str, msgtype: str, pubs: list[Any]) -> None:
+        cls = self._check_type(topic, msgtype)
+        offered = [_qos_spec(p.qos_profile) for p in pubs]
+        if self.params.qos == 'auto':
+            reliable = all(q.reliability == 'reliable' for q in offered)
+            latched = all(q.durability == 'transient_local' for q in offered)
+        else:
+            reliable = self.params.qos == 'reliable'
+            latched = False
+        profile = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=self.params.depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        if not offered:
+            offered = [_qos_spec(profile)]
+        self.recorder.add_topic(topic, msgtype, offered)
+        clock = self.get_clock()
+        on_message = self.recorder.on_message
+
+        def callback(data: bytes, topic: str = topic) -> None:
+            on_message(topic, data, clock.now().nanoseconds)
+
+        self._subs[topic] = self.create_subscription(cls, topic, callback, profile, raw=True)
+        self._log.info(f'subscribed {topic} [{msgtype}] '
+                       f'{"reliable" if reliable else "best_effort"}'
+                       f'{" transient_local" if latched else ""}')
+
+    def run(self) -> int:
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        deadline = self._started + self.params.duration if self.params.duration else None
+        code = 0
+        try:
+            while rclpy.ok(context=self.context):
+                executor.spin_once(timeout_sec=0.05)
+                self.recorder.flush_if_due()
+                if deadline is not None and time.monotonic() >= deadline:
+                    break
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.remove_node(self)
+            code = self._finish()
+        return code
+
+    def _finish(self) -> int:
+        try:
+            stats = self.recorder.close()
+        except Exception as err:  # noqa: BLE001 - report, keep what is on disk
+            print(f'{PROG}: error: closing the outputs failed: {err}', file=sys.stderr,
+                  flush=True)
+            return 1
+        line = f'{PROG}: {stats.summary()}'
+        print(line, flush=True)
+        print(f'{PROG}: stats {json.dumps(stats.as_dict(), sort_keys=True)}', flush=True)
+        return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_node(RecorderNode, argv, prog=PROG)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

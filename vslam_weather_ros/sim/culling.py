@@ -43,14 +43,43 @@ def scene_geom_view(scene: mujoco.MjvScene) -> tuple[np.ndarray, np.ndarray]:
     return raw.view(_GEOM_DTYPE).reshape(scene.maxgeom), raw
 
 
+#: Level-of-detail convention: a model geom named ``<x>__lod_near`` is drawn only closer than
+#: the model numeric ``lod_switch_m`` to the camera, ``<x>__lod_far`` only beyond it.
+LOD_NEAR_SUFFIX = '__lod_near'
+LOD_FAR_SUFFIX = '__lod_far'
+LOD_SWITCH_NUMERIC = 'lod_switch_m'
+
+
+def lod_ranges(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per model geom (min, max) camera distance for drawing, from the LOD naming convention.
+
+    Returns None when the model has no LOD geoms (then nothing is distance-switched).
+    """
+    nid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, LOD_SWITCH_NUMERIC)
+    if nid < 0:
+        return None
+    switch = float(model.numeric_data[model.numeric_adr[nid]])
+    lo = np.zeros(model.ngeom, np.float32)
+    hi = np.full(model.ngeom, np.inf, np.float32)
+    for i in range(model.ngeom):
+        name = model.geom(i).name
+        if name.endswith(LOD_NEAR_SUFFIX):
+            hi[i] = switch
+        elif name.endswith(LOD_FAR_SUFFIX):
+            lo[i] = switch
+    return lo, hi
+
+
 class FrustumCuller:
     """Drops scene geoms outside a pinhole camera's frustum or smaller than ``min_px``.
 
-    Geoms without a model bounding radius (planes, decor) are always kept.
+    Geoms without a model bounding radius (planes, decor) are always kept.  With ``lod``
+    (see :func:`lod_ranges`), model geoms are also switched by camera distance.
     """
 
     def __init__(self, scene: mujoco.MjvScene, *, width: int, height: int, fx: float,
-                 fy: float, far_m: float, min_px: float = 2.0) -> None:
+                 fy: float, far_m: float, min_px: float = 2.0,
+                 lod: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self._scene = scene
         self._geoms, self._raw = scene_geom_view(scene)
         self._tan_x = (width / 2.0) / fx
@@ -60,6 +89,7 @@ class FrustumCuller:
         self._fy = fy
         self._far = far_m
         self._min_px = min_px
+        self._lod = lod
 
     def cull(self, cam_pos: np.ndarray, cam_xmat: np.ndarray) -> int:
         """Compact the scene to the visible geoms; returns how many were dropped.
@@ -86,6 +116,11 @@ class FrustumCuller:
             & ((rb * self._fy >= self._min_px * dist) | (dist <= rb))
         )
         keep = visible | (rb <= 0.0)
+        if self._lod is not None:
+            is_model = g['objtype'] == int(mujoco.mjtObj.mjOBJ_GEOM)
+            objid = np.where(is_model, g['objid'], 0)
+            lo, hi = self._lod[0][objid], self._lod[1][objid]
+            keep &= ~is_model | ((dist >= lo) & (dist < hi))
         kept = int(np.count_nonzero(keep))
         if kept == n:
             return 0

@@ -24,6 +24,7 @@ import numpy as np
 
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import textures as tx
+from vslam_weather_ros.sim.culling import LOD_FAR_SUFFIX, LOD_NEAR_SUFFIX, LOD_SWITCH_NUMERIC
 from vslam_weather_ros.weather import WeatherParams
 
 WORLDS: tuple[str, ...] = ('urban', 'terrain')
@@ -40,11 +41,11 @@ SKY_DEPTH_M = SKY_FRACTION_OF_FAR * ZFAR_M
 #: Road centre lines (NED x, y) of the paper's route, with the ~6 m turn radius of the car
 #: taken into account: each leg sits where the car ends up after its right turn.
 URBAN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = (
-    ((-12.0, 0.0), (121.0, 0.0)),
+    ((-8.0, 0.0), (121.0, 0.0)),
     ((121.0, 0.0), (121.0, 118.0)),
     ((121.0, 118.0), (-116.0, 118.0)),
     ((-116.0, 118.0), (-116.0, 10.5)),
-    ((-116.0, 10.5), (25.0, 10.5)),
+    ((-116.0, 10.5), (8.0, 10.5)),
 )
 TERRAIN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = (
     ((-10.0, 0.0), (121.0, 0.0)),
@@ -157,17 +158,28 @@ def apply_visual_settings(spec: mujoco.MjSpec, extent_m: float, *,
 def _road_texture(rng: np.random.Generator, weather: WeatherParams) -> np.ndarray:
     """Road surface texture (float RGB, rows along the road).  Road cover plugs in HERE.
 
-    The weather engineer blends wet/snow/leaf cover into this image (seeded mask whose covered
-    fraction equals the level); clear weather is plain marked asphalt.
+    Wet/snow/leaf cover is blended in by :mod:`vslam_weather_ros.sim.road_cover` (seeded mask
+    whose covered fraction equals the level).  Its noise comes from a *spawned* generator, so
+    the world's other textures are identical in every weather.
     """
-    del weather  # clear road; road cover is added by the weather model
-    return tx.road(rng, width_m=ROAD_WIDTH_M, length_m=20.0)
+    from vslam_weather_ros.sim.road_cover import apply_road_cover
+    from vslam_weather_ros.sim.weather_model import weather_model
+
+    cover_rng = rng.spawn(1)[0]
+    img = tx.road(rng, width_m=ROAD_WIDTH_M, length_m=20.0)
+    cover = weather_model(weather).road
+    if cover.active:
+        img, _ = apply_road_cover(img, cover, cover_rng)
+    return img
 
 
 def _road_material(weather: WeatherParams) -> dict[str, float]:
     """Road material properties (wet roads get darker/more specular HERE)."""
-    del weather
-    return {'specular': 0.15, 'shininess': 0.2, 'reflectance': 0.0}
+    from vslam_weather_ros.sim.road_cover import road_material
+    from vslam_weather_ros.sim.weather_model import weather_model
+
+    return road_material(weather_model(weather).road,
+                         {'specular': 0.15, 'shininess': 0.2, 'reflectance': 0.0})
 
 
 # --------------------------------------------------------------------------------------------
@@ -408,7 +420,7 @@ class _UrbanBuilder(_Builder):
     def houses(self) -> None:
         rng = self.rng('houses')
         count = 0
-        for p, normal, yaw, _ in self._frontage(24.0):
+        for p, normal, yaw, _ in self._frontage(21.0):
             if rng.uniform() < 0.12:
                 continue
             w = rng.uniform(9.0, 14.0)    # along the road
@@ -482,7 +494,7 @@ class _UrbanBuilder(_Builder):
         for p, normal, yaw, li in self._frontage(9.0):
             r = rng.uniform()
             tangent = np.array([normal[1], -normal[0]])
-            if r < 0.10:   # parked car on the road edge, clear of the driving lane
+            if r < 0.15:   # parked car on the road edge, clear of the driving lane
                 c = p + normal * (half - 1.1)
                 if _distance_to_corner(c, self.legs) < 18.0:
                     continue
@@ -593,6 +605,16 @@ def _subtract_intervals(span, rects, horizontal: bool, off: float, half_w: float
     return pieces
 
 
+def _waves(x: np.ndarray, y: np.ndarray, lam: np.ndarray, ang: np.ndarray, phase: np.ndarray,
+           amp: np.ndarray) -> np.ndarray:
+    """Sum of plane sine waves: long rolling hills with a bounded slope."""
+    out = np.zeros(np.broadcast(x, y).shape)
+    for k in range(lam.size):
+        arg = 2 * math.pi / lam[k] * (x * math.cos(ang[k]) + y * math.sin(ang[k]))
+        out += amp[k] * np.sin(arg + phase[k])
+    return out
+
+
 def _distance_to_corner(p: np.ndarray, legs_flu) -> float:
     return min(float(np.linalg.norm(p - a)) for a, _ in legs_flu)
 
@@ -610,8 +632,9 @@ class _TerrainBuilder(_Builder):
     TILE_SAMPLES = 65          # per tile edge, shared with neighbours
     HALF_SIZE_M = 360.0        # terrain square half size
     CENTER_FLU = (-12.0, -41.0)
-    ROUTE_RANGE_M = 20.0       # target height range along the route
+    ROUTE_RANGE_M = 22.0       # target height range along the route
     MAX_ROUTE_SLOPE = math.radians(9.0)
+    LOD_SWITCH_M = 150.0
 
     def build(self) -> WorldSpec:
         self.setup_visual((0.34, 0.54, 0.84), (0.80, 0.86, 0.92))
@@ -641,42 +664,44 @@ class _TerrainBuilder(_Builder):
         gx, gy = np.meshgrid(self.xs, self.ys)  # [row=y, col=x]
         rng = self.rng('heights')
 
-        lam = rng.uniform(280.0, 650.0, 5)
-        ang = rng.uniform(0.0, math.pi, 5)
-        phase = rng.uniform(0.0, 2.0 * math.pi, 5)
-        amp = rng.uniform(0.6, 1.0, 5)
-
-        def base(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-            out = np.zeros(np.broadcast(x, y).shape)
-            for k in range(lam.size):
-                arg = 2 * math.pi / lam[k] * (x * math.cos(ang[k]) + y * math.sin(ang[k]))
-                out += amp[k] * np.sin(arg + phase[k])
-            return out
-
         route_pts = self._route_samples(2.0)
-        low = base(gx, gy)
-        along = base(route_pts[:, 0], route_pts[:, 1])
         step = np.linalg.norm(np.diff(route_pts, axis=0), axis=1)
-        slope = np.abs(np.diff(along)) / np.maximum(step, 1e-6)
-        scale = min(self.ROUTE_RANGE_M / max(np.ptp(along), 1e-6),
-                    math.tan(self.MAX_ROUTE_SLOPE) / max(slope.max(), 1e-9))
+        best = None
+        for _ in range(64):  # deterministic: draws from the seeded stream until one fits
+            params = (rng.uniform(280.0, 650.0, 5), rng.uniform(0.0, math.pi, 5),
+                      rng.uniform(0.0, 2.0 * math.pi, 5), rng.uniform(0.6, 1.0, 5))
+            along = _waves(route_pts[:, 0], route_pts[:, 1], *params)
+            slope = np.abs(np.diff(along)) / np.maximum(step, 1e-6)
+            scale = min(self.ROUTE_RANGE_M / max(np.ptp(along), 1e-6),
+                        math.tan(self.MAX_ROUTE_SLOPE) / max(slope.max(), 1e-9))
+            achieved = float(np.ptp(along) * scale)
+            if best is None or achieved > best[0]:
+                best = (achieved, params, scale)
+            if achieved >= self.ROUTE_RANGE_M - 1e-6:
+                break
+        _, params, scale = best
+        low = _waves(gx, gy, *params)
         low *= scale
         # Rolling detail away from the corridor, mountains at the boundary.
         rough = (tx.fbm(np.random.default_rng(rng.integers(1 << 32)), n - 1, beta=3.0)
                  .astype(float))
-        rough = np.pad(rough, ((0, 1), (0, 1)), mode='wrap') * 9.0 - 4.5
+        rough = np.pad(rough, ((0, 1), (0, 1)), mode='wrap') * 12.0 - 6.0
         dist = _distance_to_legs(gx, gy, self.legs)
         corridor = tx.smoothstep(10.0, 35.0, dist)
-        xs_r = [p[0] for leg in self.legs for p in leg]
-        ys_r = [p[1] for leg in self.legs for p in leg]
-        box_dx = np.maximum(np.maximum(min(xs_r) - gx, gx - max(xs_r)), 0.0)
-        box_dy = np.maximum(np.maximum(min(ys_r) - gy, gy - max(ys_r)), 0.0)
-        box_d = np.hypot(box_dx, box_dy)
-        ridge = tx.fbm(np.random.default_rng(rng.integers(1 << 32)), n - 1, beta=2.2)
+        box_d = self._box_distance(gx, gy)
+        ridge = tx.fbm(np.random.default_rng(rng.integers(1 << 32)), n - 1, beta=3.2)
         ridge = np.pad(ridge, ((0, 1), (0, 1)), mode='wrap').astype(float)
-        mountains = tx.smoothstep(70.0, 200.0, box_d) * (40.0 + 90.0 * ridge)
+        mountains = tx.smoothstep(60.0, 220.0, box_d) * (25.0 + 110.0 * ridge)
         self.grid = low + corridor * rough + mountains
         self.grid = self.grid - float(self.height_at(np.array([0.0]), np.array([0.0]))[0])
+
+    def _box_distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Distance (m) outside the route's bounding box: where the mountain ring rises."""
+        xs_r = [p[0] for leg in self.legs for p in leg]
+        ys_r = [p[1] for leg in self.legs for p in leg]
+        dx = np.maximum(np.maximum(min(xs_r) - x, x - max(xs_r)), 0.0)
+        dy = np.maximum(np.maximum(min(ys_r) - y, y - max(ys_r)), 0.0)
+        return np.hypot(dx, dy)
 
     def _route_samples(self, step_m: float) -> np.ndarray:
         pts = []
@@ -701,24 +726,32 @@ class _TerrainBuilder(_Builder):
                 (g[i + 1, j] * (1 - tx_) + g[i + 1, j + 1] * tx_) * ty)
 
     def tiles(self) -> None:
+        """8 x 8 heightfield tiles, each twice: full resolution near, 4x coarser far.
+
+        A CPU rasteriser pays per triangle: the full 513^2 field costs ~3x the suburb.  The
+        renderer switches each tile's two geoms by camera distance (culling.LOD_*), so only
+        the few tiles around the car are drawn at 1.4 m spacing.  Only the fine tiles collide.
+        """
         s = self.TILE_SAMPLES - 1
         tile_m = 2 * self.HALF_SIZE_M / self.TILES
+        self.spec.add_numeric(name=LOD_SWITCH_NUMERIC, data=[self.LOD_SWITCH_M])
         for r in range(self.TILES):
             for c in range(self.TILES):
                 block = self.grid[r * s:(r + 1) * s + 1, c * s:(c + 1) * s + 1]
                 lo = float(block.min())
                 span = max(float(block.max()) - lo, 0.05)
-                name = f'tile_{r}_{c}'
-                hf = self.spec.add_hfield(name=name, nrow=s + 1, ncol=s + 1,
-                                          size=[tile_m / 2, tile_m / 2, span, 1.0])
-                hf.userdata = ((block - lo) / span).astype(np.float32).ravel().tolist()
                 cx = self.xs[c * s] + tile_m / 2
                 cy = self.ys[r * s] + tile_m / 2
-                steep = span > 25.0
-                g = self.geom('hfield', (0, 0, 0), (cx, cy, lo),
-                              material='mountain' if steep else 'ground', hfieldname=name,
-                              collide=True)
-                g.name = name
+                material = 'mountain' if self._box_distance(cx, cy) > 110.0 else 'ground'
+                for suffix, data, collide in ((LOD_NEAR_SUFFIX, block, True),
+                                              (LOD_FAR_SUFFIX, block[::4, ::4], False)):
+                    name = f'tile_{r}_{c}{suffix}'
+                    hf = self.spec.add_hfield(name=name, nrow=data.shape[0], ncol=data.shape[1],
+                                              size=[tile_m / 2, tile_m / 2, span, 1.0])
+                    hf.userdata = ((data - lo) / span).astype(np.float32).ravel().tolist()
+                    g = self.geom('hfield', (0, 0, 0), (cx, cy, lo), material=material,
+                                  hfieldname=name, collide=collide)
+                    g.name = name
 
     def props(self) -> None:
         """Rocks and a few trees, kept off the drivable corridor."""

@@ -1,0 +1,211 @@
+"""Worlds: validity, determinism, ground height, terrain drivability, contents, SLAM texture."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import mujoco
+import numpy as np
+import pytest
+
+from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.errors import SceneError
+from vslam_weather_ros.sim import world as world_mod
+from vslam_weather_ros.sim.render import StereoRenderer, add_stereo_cameras, yaw_pitch_quat
+from vslam_weather_ros.sim.world import WORLDS, build_world
+from vslam_weather_ros.weather import WeatherParams
+
+
+def _compiled(world: str, seed: int = 3, **kw) -> tuple[world_mod.WorldSpec, mujoco.MjModel]:
+    ws = build_world(world, seed=seed, **kw)
+    return ws, ws.spec.compile()
+
+
+def route_poses_flu(ws: world_mod.WorldSpec, count: int) -> list[tuple[np.ndarray, float]]:
+    """``count`` camera-rig poses (position FLU, yaw) spread along the world's route legs."""
+    legs = [(np.array([a[0], -a[1]]), np.array([b[0], -b[1]])) for a, b in ws.legs_ned]
+    lengths = np.array([np.linalg.norm(b - a) for a, b in legs])
+    out = []
+    for s in (np.arange(count) + 0.5) / count * lengths.sum():
+        i = int(np.searchsorted(np.cumsum(lengths), s))
+        a, b = legs[i]
+        t = (s - np.cumsum(lengths)[i] + lengths[i]) / lengths[i]
+        p = a + (b - a) * t
+        yaw = math.atan2(*(b - a)[::-1])
+        z = float(ws.ground_height_flu(np.array([p[0]]), np.array([p[1]]))[0])
+        out.append((np.array([p[0], p[1], z]), yaw))
+    return out
+
+
+def test_unknown_world_lists_valid_names() -> None:
+    with pytest.raises(SceneError, match=r"unknown world 'moon'; valid worlds: urban, terrain"):
+        build_world('moon', seed=0)
+
+
+@pytest.mark.parametrize('world', WORLDS)
+def test_same_seed_same_model_other_seed_differs(world: str) -> None:
+    _, a = _compiled(world, 5)
+    _, b = _compiled(world, 5)
+    _, c = _compiled(world, 6)
+
+    def fingerprint(m: mujoco.MjModel) -> bytes:
+        return b''.join(np.ascontiguousarray(x).tobytes() for x in (
+            m.geom_pos, m.geom_size, m.geom_quat, m.geom_matid, m.tex_data, m.hfield_data,
+            m.mat_rgba, m.vis.quality.numslices))
+
+    assert fingerprint(a) == fingerprint(b)
+    assert fingerprint(a) != fingerprint(c)
+
+
+@pytest.mark.parametrize('world', WORLDS)
+def test_visual_settings_follow_the_measured_costs(world: str) -> None:
+    ws, m = _compiled(world)
+    assert m.vis.quality.numslices == 12 and m.vis.quality.offsamples == 0
+    assert m.vis.global_.offwidth >= 800 and m.vis.global_.offheight >= 600
+    extent = m.stat.extent
+    assert extent == pytest.approx(ws.extent_m)
+    assert m.vis.map.znear * extent == pytest.approx(world_mod.ZNEAR_M)
+    assert m.vis.map.zfar * extent == pytest.approx(world_mod.ZFAR_M)
+    assert m.nlight == 1 and not m.light_castshadow[0]
+    assert m.light_type[0] == mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+    skybox = [i for i in range(m.ntex) if m.tex_type[i] == mujoco.mjtTexture.mjTEXTURE_SKYBOX]
+    assert len(skybox) == 1
+    # Geometry stays well inside the sky threshold (skybox depth >= 0.42 far).
+    far_geom = np.abs(m.geom_pos[:, :2]).max() + m.geom_rbound[m.geom_type != 0].max()
+    assert far_geom < world_mod.SKY_DEPTH_M
+
+
+@pytest.mark.parametrize('world', WORLDS)
+def test_ground_height_matches_a_mujoco_ray(world: str) -> None:
+    """ground_height (NED query, up-positive answer) agrees with mj_ray onto the model."""
+    ws, m = _compiled(world)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    rng = np.random.default_rng(0)
+    ground = np.zeros(m.ngeom, np.uint8)
+    group = np.array([1, 0, 0, 0, 0, 0], np.uint8)  # rays see group 0 only; move ground there
+    for i in range(m.ngeom):
+        if m.geom_contype[i]:
+            m.geom_group[i] = 0
+            ground[i] = 1
+        else:
+            m.geom_group[i] = 3
+    geomid = np.zeros(1, np.int32)
+    for x_ned, y_ned in rng.uniform([-150, -30], [150, 130], (25, 2)):
+        h = ws.ground_height(x_ned, y_ned)
+        top = np.array([x_ned, -y_ned, 500.0])
+        dist = mujoco.mj_ray(m, d, top, np.array([0.0, 0.0, -1.0]), group, 1, -1, geomid)
+        assert dist > 0 and ground[geomid[0]]
+        assert 500.0 - dist == pytest.approx(h, abs=0.12), (x_ned, y_ned)
+    assert ws.ground_height(0.0, 0.0) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_terrain_route_is_hilly_but_drivable() -> None:
+    ws = build_world('terrain', seed=3)
+    heights, slopes = [], []
+    for (ax, ay), (bx, by) in ws.legs_ned:
+        length = math.hypot(bx - ax, by - ay)
+        s = np.linspace(0.0, 1.0, int(length) + 1)
+        for lateral in (-3.0, 0.0, 3.0):  # the car need not stay on the centre line
+            nx, ny = -(by - ay) / length * lateral, (bx - ax) / length * lateral
+            h = np.array([ws.ground_height(ax + (bx - ax) * t + nx, ay + (by - ay) * t + ny)
+                          for t in s])
+            heights.append(h)
+            slopes.append(np.degrees(np.arctan(np.abs(np.diff(h)) / (length / (s.size - 1)))))
+    all_h = np.concatenate(heights)
+    assert np.ptp(all_h) >= 15.0, f'route height range {np.ptp(all_h):.1f} m'
+    assert np.concatenate(slopes).max() < 12.0
+
+
+def _material_counts(m: mujoco.MjModel) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for i in range(m.ngeom):
+        mat = m.geom_matid[i]
+        name = m.material(mat).name if mat >= 0 else 'rgba'
+        key = name.rstrip('0123456789')
+        counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
+def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
+    ws_u, urban = _compiled('urban')
+    _, terrain = _compiled('terrain')
+    counts = _material_counts(urban)
+    assert counts['facade'] >= 80     # house bodies + gables: 40+ houses
+    assert counts['roof'] >= 80
+    assert counts['road_leg'] == len(ws_u.legs_ned)
+    assert counts['sidewalk'] >= 10
+    assert counts['paint'] >= 8       # parked cars
+    assert counts['fence'] >= 30
+    assert counts['leaf'] >= 300      # street/garden trees and the forest ring
+    assert counts['metal'] >= 30      # street lights and sign posts
+    assert urban.geom_type.tolist().count(mujoco.mjtGeom.mjGEOM_PLANE) == 1
+    assert terrain.ngeom < urban.ngeom / 3
+    tcounts = _material_counts(terrain)
+    assert tcounts['rock'] >= 40 and 10 <= tcounts['leaf'] <= 60
+    assert terrain.nhfield == 128     # 8 x 8 tiles, near and far level of detail
+
+
+def test_houses_line_both_sides_of_every_leg() -> None:
+    ws, m = _compiled('urban')
+    facade = [i for i in range(m.ngeom) if m.material(max(m.geom_matid[i], 0)).name
+              .startswith('facade') and m.geom_size[i, 2] > 2.0]
+    pos = m.geom_pos[facade, :2]
+    for (ax, ay), (bx, by) in ws.legs_ned:
+        a, b = np.array([ax, -ay]), np.array([bx, -by])
+        u = (b - a) / np.linalg.norm(b - a)
+        rel = pos - a
+        along = rel @ u
+        across = rel @ np.array([-u[1], u[0]])
+        near = (along > 0) & (along < np.linalg.norm(b - a)) & (np.abs(across) < 35)
+        assert (across[near] > 0).sum() >= 2 and (across[near] < 0).sum() >= 2
+
+
+def test_road_texture_and_material_are_the_weather_plug_in_point(monkeypatch) -> None:
+    """The weather model changes roads only through _road_texture/_road_material."""
+    def red_road(rng: np.random.Generator, weather: WeatherParams) -> np.ndarray:
+        assert weather.road_snow == 0.5
+        return np.ones((64, 64, 3), np.float32) * np.array([1.0, 0.0, 0.0])
+
+    monkeypatch.setattr(world_mod, '_road_texture', red_road)
+    monkeypatch.setattr(world_mod, '_road_material',
+                        lambda weather: {'specular': 0.9, 'shininess': 0.9, 'reflectance': 0.2})
+    ws = build_world('urban', seed=1, weather=WeatherParams(snow=0.5, road_snow=0.5))
+    m = ws.spec.compile()
+    tid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, 'road')
+    adr = m.tex_adr[tid]
+    texels = m.tex_data[adr:adr + 64 * 64 * 3].reshape(-1, 3)
+    assert (texels == [255, 0, 0]).all()
+    road_mats = [i for i in range(m.nmat) if m.material(i).name.startswith('road_leg')]
+    assert road_mats and all(m.mat_specular[i] == pytest.approx(0.9) for i in road_mats)
+
+
+def _orb_along_route(world: str, count: int) -> list[int]:
+    rig = StereoRig.paper()
+    ws = build_world(world, seed=1)
+    add_stereo_cameras(ws.spec.worldbody.add_body(name='rig', mocap=True), rig)
+    m = ws.spec.compile()
+    d = mujoco.MjData(m)
+    orb = cv2.ORB_create(nfeatures=2000)
+    counts = []
+    with StereoRenderer(m, rig) as renderer:
+        out = None
+        for pos, yaw in route_poses_flu(ws, count):
+            d.mocap_pos[0] = pos
+            d.mocap_quat[0] = yaw_pitch_quat(yaw)
+            mujoco.mj_forward(m, d)
+            out = renderer.render(d, out)
+            gray = cv2.cvtColor(out.left_rgb, cv2.COLOR_RGB2GRAY)
+            counts.append(len(orb.detect(gray, None)))
+    return counts
+
+
+def test_both_worlds_are_slam_usable_and_urban_is_richer() -> None:
+    """Mean ORB keypoints per 800x600 left image along the route: >= 500 urban, >= 300
+    terrain, urban > terrain (the paper's terrain is the feature-poor map)."""
+    urban = _orb_along_route('urban', 5)
+    terrain = _orb_along_route('terrain', 5)
+    assert np.mean(urban) >= 500, urban
+    assert np.mean(terrain) >= 300, terrain
+    assert np.mean(urban) > np.mean(terrain), (urban, terrain)

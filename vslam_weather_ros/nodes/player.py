@@ -59,8 +59,8 @@ class PlayerConfig:
         start_paused: wait for ``~/resume`` or ``~/step`` before the first frame.
         qos: ``reliable`` or ``best_effort`` for images, camera info and odometry.
         depth: QoS history depth of those topics.
-        wait_for_subscribers: hold the first frame until every stream topic has this many
-            subscribers.
+        wait_for_subscribers: hold the first frame until this many subscribers are matched on
+            every stream topic that has any (topics nobody wants do not hold playback).
         restamp: stamp with the wall clock at publication instead of the recorded stamp.
         prefetch: frames decoded ahead of publication.
         workers: decoding threads.
@@ -172,7 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--qos', choices=sorted(qos.RELIABILITIES), help='stream reliability')
     p.add_argument('--depth', type=_count(1), help='QoS history depth')
     p.add_argument('--wait-for-subscribers', type=_count(0), metavar='N',
-                   help='hold the first frame until every topic has N subscribers')
+                   help='hold the first frame until N subscribers are matched (on every '
+                   'topic that has any)')
     p.add_argument('--restamp', action='store_const', const=True,
                    help='stamp messages with the time of publication')
     p.add_argument('--prefetch', type=_count(1), metavar='N', help='frames decoded ahead')
@@ -382,7 +383,9 @@ class PlayerNode(Node):
         self.get_logger().info(f'waiting for {wanted} subscriber(s) on '
                                f'{", ".join(p.topic_name for p in self._stream_pubs)}')
         while rclpy.ok():
-            if all(p.get_subscription_count() >= wanted for p in self._stream_pubs):
+            counts = [p.get_subscription_count() for p in self._stream_pubs]
+            # Topics nobody subscribes to do not hold playback (a VO may skip odometry).
+            if any(counts) and all(c >= wanted for c in counts if c):
                 return True
             self._sleep(50_000_000)
         return False
@@ -426,7 +429,8 @@ class PlayerNode(Node):
         cfg = self.config
         self.get_logger().info(
             f'playing {self.source.describe()}: frames {self.schedule.first}..'
-            f'{self.schedule.stop - 1} at {"max" if cfg.playback.unlimited else cfg.rate}x'
+            f'{self.schedule.stop - 1} at '
+            f'{"max rate" if cfg.playback.unlimited else f"{cfg.rate}x"}'
             f'{" looping" if cfg.loop else ""}, qos {cfg.qos_spec.reliability}/'
             f'{cfg.qos_spec.depth}{", paused" if cfg.start_paused else ""}')
         try:
@@ -504,7 +508,12 @@ class PlayerNode(Node):
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(cli_args(argv))
+    try:
+        rest = cli_args(argv)
+    except RuntimeError as err:  # rclpy's UnknownROSArgsError: flags after --ros-args
+        parser.error(f'unknown ROS arguments {err}; end --ros-args with -- before player '
+                     f'flags')
+    args = parser.parse_args(rest)
     if args.list:
         return list_sequences(args.data_root)
     return run_node(lambda _rest: PlayerNode(args), argv, prog=PROG)

@@ -5,20 +5,19 @@ from __future__ import annotations
 from pathlib import Path
 import subprocess
 import sys
+from test.helpers import installed_executable
 
 import numpy as np
 import pytest
-import yaml
-
-from test.helpers import installed_executable
+from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.catalog import expand_ids, parse_sequence_id
 from vslam_weather_ros.cli import generate as cli
 from vslam_weather_ros.errors import ParameterError, SequenceError
 from vslam_weather_ros.formats.native import open_sequence
 from vslam_weather_ros.generate import (generate_sequence, GenerationOptions, parse_shard,
                                         shard_specs)
-from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.sim.simulator import drive_route, Simulator
+import yaml
 
 pytestmark = pytest.mark.render
 

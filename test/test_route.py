@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import math
+from test.helpers import flat_world, hills_world
 
 import numpy as np
 import pytest
-
-from test.helpers import flat_world, hills_world
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import Pose
 from vslam_weather_ros.sim.route import coordinate_value, route_for, RouteController, ROUTES

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import math
+from test.helpers import flat_world, hills_world
 
 import mujoco
 import numpy as np
 import pytest
-
-from test.helpers import flat_world, hills_world
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import quat_to_matrix

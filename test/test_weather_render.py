@@ -7,6 +7,7 @@ Images are small (160x120 or 320x240, same field of view as the paper's rig).
 from __future__ import annotations
 
 import functools
+from test.test_render import _place_rig, _scene  # the render tests' minimal scene
 
 import cv2
 import mujoco
@@ -20,7 +21,6 @@ from vslam_weather_ros.sim.particles import ParticleHook
 from vslam_weather_ros.sim.render import StereoRenderer
 from vslam_weather_ros.sim.weather_model import ParticleSpecies, weather_model
 from vslam_weather_ros.weather import WeatherParams
-from test.test_render import _place_rig, _scene
 
 pytestmark = pytest.mark.render
 SMALL = StereoRig.paper(160, 120)

@@ -147,3 +147,25 @@ def test_physics_ignores_weather_and_is_deterministic() -> None:
     assert np.array_equal(a.positions_ned, b.positions_ned)
     assert np.array_equal(a.quats_wxyz, b.quats_wxyz)
     assert np.array_equal(a.stamps_ns, b.stamps_ns)
+
+
+def test_loop_restarts_the_route_with_the_same_poses_and_later_stamps() -> None:
+    from vslam_weather_ros.sim.route import Route, RouteStep
+    from vslam_weather_ros.sim.simulator import Simulator
+
+    short = Route('urban', (RouteStep('forward', 0.7, 0.0, 'X', 5.0),
+                            RouteStep('stop', 0.0, 0.0, None, None, handbrake=True)), 5.0)
+    sim = Simulator(SimConfig('urban', render=False), world_builder=flat_world, route=short)
+    laps: dict[int, list] = {}
+    for frame in sim.frames(loop=True):
+        laps.setdefault(frame.lap, []).append(frame)
+        if frame.lap == 2:
+            break
+    first, second = laps[0], laps[1]
+    assert len(first) == len(second) > 30
+    assert second[0].stamp_ns == first[-1].stamp_ns + 33_333_333
+    for a, b in zip(first, second):
+        np.testing.assert_array_equal(a.T_ned_body.position, b.T_ned_body.position)
+    moving = max(first, key=lambda f: f.speed_mps)
+    assert moving.linear_base_mps[0] == pytest.approx(moving.speed_mps, rel=0.02)  # forward
+    assert abs(moving.linear_base_mps[1]) < 0.05

@@ -107,7 +107,11 @@ class SimFrame:
     stamp_ns: int
     T_ned_body: Pose  # noqa: N815 - car pose, AirSim NED, origin at the start
     speed_mps: float
+    #: Car velocity in its own FLU frame (``base_link``, REP-105 odometry twist).
+    linear_base_mps: np.ndarray
+    angular_base_radps: np.ndarray
     route_step: int
+    lap: int
     #: ``render.StereoFrameBuffers``, reused: valid until the next frame is requested.
     buffers: Any | None
 
@@ -169,12 +173,13 @@ class Simulator:
         self.controller = RouteController(self.route)
         self._origin_flu = np.zeros(3)
         self._renderer = None
+        self._hook_factory = hook_factory or weather_hooks
+        self.weather = config.weather
         if config.render:
             from vslam_weather_ros.sim.render import StereoFrameBuffers, StereoRenderer
 
-            factory = hook_factory or weather_hooks
-            scene_hooks, image_hooks = factory(self.model, config.rig, config.weather,
-                                               config.seed)
+            scene_hooks, image_hooks = self._hook_factory(self.model, config.rig,
+                                                          config.weather, config.seed)
             self._renderer = StereoRenderer(self.model, config.rig, self.car.camera_names,
                                             scene_hooks=tuple(scene_hooks),
                                             image_hooks=tuple(image_hooks))
@@ -189,10 +194,43 @@ class Simulator:
         for _ in range(n):
             self.control.apply(self.data, 0.0, 0.0, True)
             mujoco.mj_step(self.model, self.data)
+        # mj_step leaves positions/cameras of the state *before* its last step: recompute.
+        mujoco.mj_forward(self.model, self.data)
         pos = self.data.xpos[self.control.body_id]
         # NED origin: the start point at the settled body height, as AirSim's (0, 0, 0).
         self._origin_flu = np.array([0.0, 0.0, float(pos[2])])
         self._t0 = float(self.data.time)
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._start_state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, self._start_state, spec)
+
+    def _restart(self) -> None:
+        """Back to the settled start (for looping): same state, fresh route controller."""
+        mujoco.mj_setState(self.model, self.data, self._start_state,
+                           mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(self.model, self.data)
+        self.controller = RouteController(self.route)
+
+    def set_weather(self, weather: WeatherParams) -> None:
+        """Change the weather of the pixels from the next frame on (live sim node).
+
+        Falling particles, fog/dust and lights come from hooks and change at once; road cover
+        is baked into the world's road texture, so a change of road_* needs a new simulator.
+
+        Raises:
+            SceneError: a road cover change (restart with the new weather instead).
+        """
+        built = self.config.weather
+        for name in ('road_wetness', 'road_snow', 'road_leaves'):
+            if getattr(weather, name) != getattr(built, name):
+                raise SceneError(f'{name} is baked into the road texture at start-up '
+                                 f'({getattr(built, name):g}); restart the simulator to change it')
+        if self._renderer is not None:
+            scene_hooks, image_hooks = self._hook_factory(self.model, self.config.rig, weather,
+                                                          self.config.seed)
+            self._renderer.scene_hooks = list(scene_hooks)
+            self._renderer.image_hooks = list(image_hooks)
+        self.weather = weather
 
     def pose_ned(self) -> Pose:
         """Car body pose now, AirSim NED (x north = forward at start, y right, z down)."""
@@ -208,6 +246,7 @@ class Simulator:
                                        ctl.speed_mps(data))
             ctl.apply(data, c.throttle, c.steering, c.handbrake)
             mujoco.mj_step(model, data)
+        mujoco.mj_forward(model, data)  # capture at the new state, not one step behind
         if not np.isfinite(data.qpos).all():
             raise SceneError(f'{self.config.world}: physics diverged at t={data.time:.3f} s')
 
@@ -221,19 +260,36 @@ class Simulator:
     def __iter__(self) -> Iterator[SimFrame]:
         return self.frames()
 
-    def frames(self) -> Iterator[SimFrame]:
+    def _velocity_base(self) -> tuple[np.ndarray, np.ndarray]:
+        vel = np.empty(6)  # [angular, linear] in the body's own frame
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY,
+                                 self.control.body_id, vel, 1)
+        return vel[3:].copy(), vel[:3].copy()
+
+    def frames(self, *, loop: bool = False) -> Iterator[SimFrame]:
+        """Captures until the route ends (or ``max_frames``); ``loop`` restarts the route.
+
+        Stamps keep increasing across laps; poses repeat (same physics from the same start).
+        """
         cfg = self.config
         index = 0
+        lap = 0
         while True:
             buffers = (self._renderer.render(self.data, self._buffers)
                        if self._renderer is not None else None)
+            linear, angular = self._velocity_base()
             yield SimFrame(index, cfg.stamp_ns(index), self.pose_ned(),
-                           self.control.speed_mps(self.data), self.controller.step_index,
-                           buffers)
+                           self.control.speed_mps(self.data), linear, angular,
+                           self.controller.step_index, lap, buffers)
             index += 1
-            if self.controller.finished or (cfg.max_frames is not None
-                                            and index >= cfg.max_frames):
+            if cfg.max_frames is not None and index >= cfg.max_frames:
                 return
+            if self.controller.finished:
+                if not loop:
+                    return
+                self._restart()
+                lap += 1
+                continue
             self._step_frame()
 
     def close(self) -> None:

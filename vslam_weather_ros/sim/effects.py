@@ -86,6 +86,13 @@ class WeatherPreview:
         self.renderer = StereoRenderer(self.model, self.rig, scene_hooks=scene_hooks,
                                        image_hooks=image_hooks)
 
+    def move(self, position: tuple[float, float, float], yaw_rad: float) -> None:
+        """Put the rig body at ``position`` (FLU, ground level) with heading ``yaw_rad``."""
+        mocap = int(self.model.body('weather_preview_rig').mocapid[0])
+        self.data.mocap_pos[mocap] = position
+        self.data.mocap_quat[mocap] = (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
+        mujoco.mj_forward(self.model, self.data)
+
     def render(self, time_s: float = 0.0) -> StereoFrameBuffers:
         """Render both cameras at simulated time ``time_s``; returns StereoFrameBuffers."""
         self.data.time = time_s

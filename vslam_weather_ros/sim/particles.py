@@ -32,13 +32,13 @@ from vslam_weather_ros.sim.weather_model import LEAF_COLOURS, ParticleSpecies
 GEOM_DTYPE = np.dtype({
     'names': ['type', 'dataid', 'objtype', 'objid', 'category', 'matid', 'texid', 'texuniform',
               'texcoord', 'segid', 'size', 'pos', 'mat', 'rgba', 'emission', 'specular',
-              'shininess', 'reflectance', 'texrepeat', 'castshadow', 'camdist', 'modelrbound',
-              'transparent'],
+              'shininess', 'reflectance', 'texrepeat', 'castshadow', 'label', 'camdist',
+              'modelrbound', 'transparent'],
     'formats': ['<i4'] * 10 + [('<f4', (3,)), ('<f4', (3,)), ('<f4', (9,)), ('<f4', (4,)),
-                               '<f4', '<f4', '<f4', '<f4', ('<f4', (2,)), 'u1', '<f4', '<f4',
-                               'u1'],
+                               '<f4', '<f4', '<f4', '<f4', ('<f4', (2,)), 'u1', 'S100', '<f4',
+                               '<f4', 'u1'],
     'offsets': [0, 4, 8, 12, 16, 20, 24, 28, 32, 36, 40, 52, 64, 100, 116, 120, 124, 128, 132,
-                140, 244, 248, 252],
+                140, 141, 244, 248, 252],
     'itemsize': 256})
 
 _GEOM_TYPE = {'rain': int(mujoco.mjtGeom.mjGEOM_BOX), 'snow': int(mujoco.mjtGeom.mjGEOM_SPHERE),
@@ -78,7 +78,8 @@ def geom_view(scene: mujoco.MjvScene) -> np.ndarray:
     saved = view[0].copy()
     view['emission'][0] = 0.625
     view['segid'][0] = 12345
-    ok = g0.emission == 0.625 and g0.segid == 12345
+    view['label'][0] = b'vslam'
+    ok = g0.emission == 0.625 and g0.segid == 12345 and g0.label == 'vslam'
     view[0] = saved
     if not ok:
         raise SceneError('mjvGeom scalar fields differ from particles.GEOM_DTYPE')
@@ -276,6 +277,7 @@ class ParticleHook:
             block['reflectance'] = 0.0
             block['texrepeat'] = 1.0
             block['castshadow'] = 0
+            block['label'] = b''  # a stale label would be drawn as text over the particle
             block['camdist'] = np.linalg.norm(rel[idx], axis=1)
             block['modelrbound'] = 0.0
             block['transparent'] = 1 if sp.rgba[3] < 1.0 else 0

@@ -77,7 +77,13 @@ def check_type(msgtype: str, topic: str) -> None:
 
 
 def serialize(msg: Any, msgtype: str) -> bytes:
-    return bytes(typestore().serialize_cdr(msg, msgtype))
+    """CDR bytes as rmw puts them on the wire: zero-padded to a multiple of 4.
+
+    rosbags stops at the last field; DDS pads the payload (e.g. CameraInfo ends in a bool:
+    381 -> 384 bytes).  Padding here makes exported bags byte-identical to recorded ones.
+    """
+    data = bytes(typestore().serialize_cdr(msg, msgtype))
+    return data + bytes(-len(data) % 4)
 
 
 def deserialize(data: bytes | memoryview, msgtype: str) -> Any:

@@ -1,0 +1,262 @@
+"""The installed ``recorder`` over real DDS: player -> recorder -> MCAP/native, kill -9, bad input.
+
+Publishers are the real ``player`` executable (from a native folder and from a bag) and, for
+best-effort and crash tests, an rclpy publisher here sending serialized messages.  Outputs are
+checked with independent readers (``mcap`` with CRC validation, rosbags, the native reader).
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from pathlib import Path
+import signal
+import subprocess
+from test.helpers import installed_executable, make_native_sequence
+import time
+from typing import Iterator
+
+from mcap.stream_reader import StreamReader
+import numpy as np
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+from std_srvs.srv import Trigger
+
+from vslam_weather_ros.export import export, open_source
+from vslam_weather_ros.formats import bag as bagfmt
+from vslam_weather_ros.formats.native import open_sequence
+from vslam_weather_ros.frames import Pose
+from vslam_weather_ros.recording.session import Recorder, RecorderConfig
+from vslam_weather_ros.topics import TOPICS
+import yaml
+
+pytestmark = pytest.mark.dds
+STREAMS = (TOPICS.left_image, TOPICS.right_image, TOPICS.left_info, TOPICS.right_info,
+           TOPICS.odom)
+
+
+@contextmanager
+def started(name: str, args: list[str], env: dict[str, str]) -> Iterator[subprocess.Popen]:
+    proc = subprocess.Popen([str(installed_executable(name)), *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate(timeout=10)
+
+
+def _stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> tuple[int, str, str]:
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=30)
+    return proc.returncode, out, err
+
+
+def _play(args: list[str], env: dict[str, str], node: Node) -> str:
+    """Run the player paused, resume it once the recorder is subscribed everywhere.
+
+    A publisher sees a new subscription slightly before that subscription has matched the
+    publisher (discovery is two-sided): frames sent at once after ``--wait-for-subscribers``
+    can be lost on the last-subscribed topic.  Resuming after a settle time avoids the race.
+    """
+    proc = subprocess.Popen([str(installed_executable('player')), *args, '--start-paused',
+                             '--rate', '0'], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 30
+        while not all(node.count_subscribers(t) >= 1 and node.count_publishers(t) >= 1
+                      for t in STREAMS):
+            assert time.monotonic() < end and proc.poll() is None, 'no recorder subscription'
+            time.sleep(0.05)
+        time.sleep(0.5)
+        client = node.create_client(Trigger, '/player/resume')
+        assert client.wait_for_service(timeout_sec=20)
+        future = client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=20)
+        assert future.result() is not None and future.result().success
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    return out + err
+
+
+def _bag_stamps(bag: Path) -> dict[str, list[int]]:
+    with bagfmt.open_bag(bag) as reader:
+        out: dict[str, list[int]] = {t: [] for t in reader.topics}
+        for m in reader.messages():
+            out[m.topic].append(bagfmt.header_stamp_ns(m.data) if m.topic in STREAMS else 0)
+    return out
+
+
+def _wait_drained(seconds: float = 1.0) -> None:
+    time.sleep(seconds)  # the last frames may still be in flight between processes
+
+
+@pytest.fixture()
+def ros_node() -> Iterator[Node]:
+    rclpy.init()
+    node = Node('recorder_test_pub')
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+@pytest.fixture(scope='module')
+def source(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp('rec')
+    seq = make_native_sequence(tmp / 'urban_default', frames=6, width=160, height=120,
+                               sequence_id='urban_default')
+    bag = tmp / 'urban_default_bag'
+    export(open_source(seq), 'mcap', bag)
+    return seq, bag
+
+
+def test_player_native_to_recorder_both(source: tuple[Path, Path], tmp_path: Path,
+                                        ros_env: dict[str, str], ros_node: Node) -> None:
+    seq_path, _ = source
+    out = tmp_path / 'run1'
+    with started('recorder', ['--out', str(out), '--format', 'both'], ros_env) as rec:
+        _play(['--path', str(seq_path)], ros_env, ros_node)
+        _wait_drained()
+        code, stdout, stderr = _stop(rec)
+    assert code == 0, stderr
+    assert 'dropped 0 (none)' in stdout and 'native frames written 6' in stdout, stderr
+    seq = open_sequence(seq_path)
+    stamps = [r.stamp_ns for r in seq.records]
+    # MCAP: every published frame, every topic, recorded stamps
+    got = _bag_stamps(tmp_path / 'run1_bag')
+    for topic in STREAMS:
+        assert got[topic] == stamps, topic
+    info = yaml.safe_load((tmp_path / 'run1_bag' / 'metadata.yaml').read_text())
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['rosbag2_bagfile_information']['topics_with_message_count']}
+    assert all(counts[t] == 6 for t in STREAMS)
+    qos = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+           for t in info['rosbag2_bagfile_information']['topics_with_message_count']}
+    assert qos[TOPICS.left_image][0]['reliability'] == 'reliable'
+    # native: the source frames, pixel-exact; poses through NED -> FLU -> NED
+    rec_seq = open_sequence(out)
+    assert [r.stamp_ns for r in rec_seq.records] == stamps
+    assert (rec_seq.rig.width, rec_seq.rig.height) == (160, 120)
+    for a, b in zip(seq.records, rec_seq.records):
+        assert np.allclose(a.T_ned_body.matrix(), b.T_ned_body.matrix(), atol=1e-12)
+        for x, y in zip(seq.read_images(a.index), rec_seq.read_images(b.index)):
+            assert np.array_equal(x, y)
+
+
+def test_player_bag_to_recorder_keeps_bytes(source: tuple[Path, Path], tmp_path: Path,
+                                            ros_env: dict[str, str], ros_node: Node) -> None:
+    """Bag -> player (no decode) -> DDS -> recorder (raw) -> bag: the same serialized bytes."""
+    _, bag = source
+    out = tmp_path / 'run2'
+    with started('recorder', ['--out', str(out), '--compression', 'zstd'], ros_env) as rec:
+        _play(['--path', str(bag)], ros_env, ros_node)
+        _wait_drained()
+        code, stdout, stderr = _stop(rec, signal.SIGTERM)
+    assert code == 0, stderr
+    with bagfmt.open_bag(bag) as a, bagfmt.open_bag(out) as b:
+        for topic in STREAMS:
+            want = [m.data for m in a.messages([topic])]
+            have = [m.data for m in b.messages([topic])]
+            assert have == want, topic
+    # mcap, CRC-validating, reads the zstd chunks
+    files = list(out.glob('*.mcap'))
+    n = sum(1 for r in StreamReader(str(files[0]), validate_crcs=True).records
+            if type(r).__name__ == 'Message')
+    assert n == 6 * len(STREAMS)
+
+
+def _image_bytes(stamp_ns: int) -> bytes:
+    rgb = np.full((120, 160, 3), stamp_ns % 251, np.uint8)
+    return bagfmt.serialize(bagfmt.image_message(rgb, stamp_ns, 'left_camera_optical_frame'),
+                            bagfmt.IMAGE)
+
+
+def _wait_subscribed(pub: object, timeout: float = 20.0) -> None:
+    end = time.monotonic() + timeout
+    while pub.get_subscription_count() < 1:  # type: ignore[attr-defined]
+        assert time.monotonic() < end, 'recorder never subscribed'
+        time.sleep(0.05)
+
+
+def test_best_effort_publisher_recorded_and_sigkill_leaves_readable_data(
+        tmp_path: Path, ros_env: dict[str, str], ros_node: Node) -> None:
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    pub = ros_node.create_publisher(Image, TOPICS.left_image, qos)
+    out = tmp_path / 'crash'
+    args = ['--out', str(out), '--topics', TOPICS.left_image, '--chunk-kib', '64',
+            '--flush-interval', '0.2']
+    with started('recorder', args, ros_env) as rec:
+        _wait_subscribed(pub)
+        for i in range(40):
+            pub.publish(_image_bytes(1_000_000_000 + i * 33_000_000))
+            time.sleep(0.01)
+        time.sleep(1.0)  # > flush interval: everything so far is in complete chunks
+        rec.kill()
+        rec.wait(timeout=10)
+        _, stderr = rec.communicate(timeout=10)
+    assert rec.returncode == -signal.SIGKILL
+    assert not (out / 'metadata.yaml').exists()
+    stamps, channels = [], []
+    try:
+        for record in StreamReader(str(out / 'crash.mcap'), validate_crcs=True).records:
+            if type(record).__name__ == 'Message':
+                stamps.append(bagfmt.header_stamp_ns(record.data))
+            elif type(record).__name__ == 'Channel':
+                channels.append(record)
+    except Exception:  # noqa: BLE001 - no footer after kill -9: the stream just ends
+        pass
+    # best effort on localhost loses little; what arrived is on disk, in order
+    assert len(stamps) >= 30, stamps
+    assert stamps == sorted(stamps)
+    assert 'reliability: best_effort' in channels[0].metadata['offered_qos_profiles']
+    # never overwritten: a second recorder on the same name refuses
+    again = subprocess.run([str(installed_executable('recorder')), '--out', str(out)],
+                           env=ros_env, capture_output=True, text=True, timeout=30)
+    assert again.returncode == 1
+    assert 'exists already' in again.stderr and len(again.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize('case', ['unknown_type', 'unwritable', 'bad_format'])
+def test_bad_input_one_line(case: str, tmp_path: Path, ros_env: dict[str, str]) -> None:
+    blocker = tmp_path / 'file'
+    blocker.write_text('x')
+    args, code, text = {
+        'unknown_type': (['--out', str(tmp_path / 'o'), '--topics', '/x:foo_msgs/msg/Bar'], 1,
+                         "/x: message type 'foo_msgs/msg/Bar' is unknown"),
+        'unwritable': (['--out', str(blocker / 'o')], 1, 'does not exist'),
+        'bad_format': (['--out', str(tmp_path / 'o'), '--format', 'rosbag1'], 2,
+                       'invalid choice'),
+    }[case]
+    proc = subprocess.run([str(installed_executable('recorder')), *args], env=ros_env,
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == code, proc.stderr
+    assert text in proc.stderr
+    if code == 1:
+        assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert not (tmp_path / 'o').exists()
+
+
+def test_core_counts_incomplete_frames(tmp_path: Path) -> None:
+    """Without DDS: a frame missing its right image is dropped with the reason."""
+    rec = Recorder(RecorderConfig(out=tmp_path / 'n', fmt='native'))
+    rec.add_topic(TOPICS.left_image, bagfmt.IMAGE)
+    rec.add_topic(TOPICS.right_image, bagfmt.IMAGE)
+    rec.add_topic(TOPICS.odom, bagfmt.ODOMETRY)
+    pose = Pose(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+    for i, stamp in enumerate((100, 200, 300)):
+        rec.on_message(TOPICS.left_image, _image_bytes(stamp), i)
+        if stamp != 200:
+            rec.on_message(TOPICS.right_image, _image_bytes(stamp), i)
+        rec.on_message(TOPICS.odom, bagfmt.serialize(bagfmt.odometry_message(pose, stamp),
+                                                     bagfmt.ODOMETRY), i)
+    stats = rec.close()
+    assert stats.frames_written == 2
+    assert stats.dropped == {'native: incomplete frame (no right image)': 1}
+    assert [r.stamp_ns for r in open_sequence(tmp_path / 'n').records] == [100, 300]

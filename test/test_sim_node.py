@@ -1,0 +1,158 @@
+"""The installed ``sim`` node over real DDS: live frames, stamps, ground truth, live weather."""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import fields
+from pathlib import Path
+import subprocess
+from test.helpers import installed_executable
+from test.test_player import Probe, probe, STREAMS
+import threading
+from typing import Iterator
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rosgraph_msgs.msg import Clock
+from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.frames import body_ned_to_base_flu
+from vslam_weather_ros.nodes.sim import SimNodeConfig
+from vslam_weather_ros.ros.messages import image_to_numpy, msg_to_stamp_ns, odometry_to_pose
+from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, drive_route, SimConfig
+import yaml
+
+pytestmark = [pytest.mark.dds, pytest.mark.render]
+ROOT = Path(__file__).resolve().parents[1]
+PERIOD_NS = 33_333_333
+
+
+@pytest.fixture(scope='module', autouse=True)
+def ros_context() -> Iterator[None]:
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+@contextmanager
+def sim_node(params: dict[str, object], env: dict[str, str]) -> Iterator[subprocess.Popen]:
+    args = [str(installed_executable('sim')), '--ros-args']
+    for name, value in params.items():
+        args += ['-p', f'{name}:={value}']
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate(timeout=10)
+
+
+def _set(p: Probe, name: str, value: float | int) -> tuple[bool, str]:
+    client = p.node.create_client(SetParameters, '/sim/set_parameters')
+    try:
+        assert client.wait_for_service(timeout_sec=20.0)
+        if isinstance(value, float):
+            pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+        else:
+            pv = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+        future = client.call_async(SetParameters.Request(
+            parameters=[ParameterMsg(name=name, value=pv)]))
+        done = threading.Event()
+        future.add_done_callback(lambda _f: done.set())
+        assert done.wait(10.0)
+        result = future.result().results[0]
+        return result.successful, result.reason
+    finally:
+        p.node.destroy_client(client)
+
+
+def test_streams_frames_with_ground_truth_and_clock(ros_env: dict[str, str]) -> None:
+    frames = 8
+    with probe({**STREAMS, '/clock': Clock}) as p, sim_node(
+            {'seq': 'urban_default', 'width': 320, 'height': 240, 'max_frames': frames,
+             'realtime': 'false', 'wait_for_subscribers': 1}, ros_env) as proc:
+        assert p.wait(lambda: all(p.count(t) >= frames for t in STREAMS), 60.0), \
+            {t: p.count(t) for t in STREAMS}
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert f'published {frames} frames' in out
+    images = p.msgs('/stereo/left/image_raw')
+    stamps = [msg_to_stamp_ns(m.header.stamp) for m in images]
+    assert stamps == [DEFAULT_EPOCH_NS + i * PERIOD_NS for i in range(frames)]
+    for topic in STREAMS:  # one stamp per frame on every topic
+        assert [msg_to_stamp_ns(m.header.stamp) for m in p.msgs(topic)] == stamps
+    assert [msg_to_stamp_ns(m.clock) for m in p.msgs('/clock')][:frames] == stamps
+    left, right = images[-1], p.msgs('/stereo/right/image_raw')[-1]
+    assert (left.encoding, left.width, left.height) == ('rgb8', 320, 240)
+    assert left.header.frame_id == 'left_camera_optical_frame'
+    pixels = image_to_numpy(left)
+    assert pixels.std() > 20 and not np.array_equal(pixels, image_to_numpy(right))
+    info = p.msgs('/stereo/right/camera_info')[-1]
+    rig = StereoRig.paper(320, 240)
+    np.testing.assert_allclose(np.array(info.p).reshape(3, 4), rig.P('right'))
+    truth = drive_route(SimConfig('urban', rig=rig, max_frames=frames))
+    for i, msg in enumerate(p.msgs('/ground_truth/odom')):
+        expected = body_ned_to_base_flu(_pose(truth, i))
+        got = odometry_to_pose(msg)
+        np.testing.assert_allclose(got.position, expected.position, atol=1e-6)
+        assert (msg.header.frame_id, msg.child_frame_id) == ('map', 'base_link')
+    assert p.msgs('/ground_truth/odom')[-1].twist.twist.linear.x > 0.1  # driving forward
+
+
+def _pose(result, i):  # noqa: ANN001, ANN202
+    from vslam_weather_ros.frames import Pose
+
+    return Pose(result.positions_ned[i], result.quats_wxyz[i])
+
+
+def test_weather_changes_live_and_restart_only_parameters_are_refused(
+        ros_env: dict[str, str]) -> None:
+    topic = '/stereo/left/image_raw'
+    with probe({topic: STREAMS[topic]}) as p, sim_node(
+            {'seq': 'urban_default', 'width': 160, 'height': 120, 'max_frames': 400,
+             'wait_for_subscribers': 1}, ros_env) as proc:
+        assert p.wait(lambda: p.count(topic) >= 3, 60.0)
+        ok, reason = _set(p, 'road_wetness', 0.5)
+        assert not ok and 'restart' in reason
+        ok, reason = _set(p, 'width', 640)
+        assert not ok and 'restart' in reason
+        ok, reason = _set(p, 'fog', 2.0)
+        assert not ok and 'outside [0, 1]' in reason
+        ok, _ = _set(p, 'fog', 1.0)
+        assert ok
+        changed_at = p.count(topic)
+        assert p.wait(lambda: p.count(topic) >= changed_at + 5, 30.0)
+        proc.terminate()
+    arrivals = [t for t, _ in p.got[topic]]
+    paced = np.diff(arrivals[:changed_at])
+    assert np.median(paced) > 0.02  # real-time pacing, not a burst
+    clear = image_to_numpy(p.msgs(topic)[0]).astype(float)
+    foggy = image_to_numpy(p.msgs(topic)[-1]).astype(float)
+    # 100 % fog turns the blue sky and the colours to grey airlight, and lowers contrast.
+    assert _colourfulness(foggy) < 0.5 * _colourfulness(clear)
+    assert foggy.std() < clear.std()
+
+
+def _colourfulness(rgb: np.ndarray) -> float:
+    return float((rgb.max(axis=2) - rgb.min(axis=2)).mean())
+
+
+def test_bad_sequence_id_is_one_line_and_exit_1(ros_env: dict[str, str]) -> None:
+    done = subprocess.run([str(installed_executable('sim')), '--ros-args', '-p',
+                           'seq:=terrain_snow_25'], env=ros_env, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('sim: error:') and 'not in the catalog' in \
+        lines[0]
+
+
+def test_config_yaml_mirrors_node_defaults() -> None:
+    data = yaml.safe_load((ROOT / 'config' / 'sim.yaml').read_text())['sim']['ros__parameters']
+    defaults = {f.name: f.default for f in fields(SimNodeConfig)}
+    assert data == defaults

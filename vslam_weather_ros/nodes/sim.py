@@ -1,0 +1,283 @@
+"""``ros2 run vslam_weather_ros sim --ros-args -p seq:=urban_default``: the simulator, live.
+
+Publishes what the player publishes (stereo ``rgb8`` images, camera infos, ground-truth odometry
+``map`` -> ``base_link``, ``/clock`` on simulated time), straight from
+:class:`~vslam_weather_ros.sim.simulator.Simulator` instead of from files.  Paced to the wall
+clock by default (``realtime:=true``: frame i goes out at start + i / rate_hz, or at once when
+rendering is behind); ``realtime:=false`` runs as fast as it renders and publishes ``/clock`` so
+``use_sim_time`` consumers follow.  It stops at the end of the route, or starts the route again
+with ``loop:=true`` (stamps keep increasing).
+
+The weather parameters (``rain`` ... ``fog``, AirSim's names) start from the ``seq`` id's weather
+and can be changed while running (``ros2 param set /sim fog 0.75``): particles, fog/dust and
+lights follow from the next frame.  Road cover (``road_*``) is baked into the road texture and
+other parameters shape the world or the car, so changing those needs a restart; the parameter
+service says so.  A thin adapter: every decision is in the core.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+import threading
+import time
+from typing import Any, Optional, Sequence
+
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image
+
+from vslam_weather_ros.camera import CAMERAS, StereoRig
+from vslam_weather_ros.catalog import custom_sequence, parse_sequence_id, SequenceSpec
+from vslam_weather_ros.errors import ParameterError, VslamWeatherError
+from vslam_weather_ros.frames import body_ned_to_base_flu
+from vslam_weather_ros.nodes.runtime import run_node
+from vslam_weather_ros.ros import messages, qos
+from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig, SimFrame, Simulator
+from vslam_weather_ros.topics import FRAME_IDS, TOPICS
+from vslam_weather_ros.weather import PARAMETER_NAMES, WeatherParams
+
+PROG = 'sim'
+ROAD_PARAMETERS = ('road_wetness', 'road_snow', 'road_leaves')
+
+
+@dataclass(frozen=True)
+class SimNodeConfig:
+    """The node's parameters except the weather (``config/sim.yaml`` mirrors these).
+
+    Attributes:
+        seq: catalog id giving world and weather ('' = ``world`` + the weather parameters).
+        world: ``urban`` or ``terrain`` when ``seq`` is ''.
+        seed: world seed (all weathers of a world share it).
+        width, height: image size; intrinsics scale with it.
+        rate_hz: captures per second of simulated time.
+        realtime: pace to the wall clock; false = as fast as possible with ``/clock``.
+        clock: publish ``/clock`` also when ``realtime`` is true.
+        loop: start the route again at its end.
+        max_frames: stop after this many frames (0 = the whole route, every lap).
+        epoch_ns: stamp of frame 0.
+        qos: ``reliable`` or ``best_effort`` for images, camera infos and odometry.
+        depth: their QoS history depth.
+        wait_for_subscribers: hold the first frame until an image topic has this many.
+    """
+
+    seq: str = 'urban_default'
+    world: str = 'urban'
+    seed: int = 0
+    width: int = 800
+    height: int = 600
+    rate_hz: float = 30.0
+    realtime: bool = True
+    clock: bool = False
+    loop: bool = False
+    max_frames: int = 0
+    epoch_ns: int = DEFAULT_EPOCH_NS
+    qos: str = 'reliable'
+    depth: int = 10
+    wait_for_subscribers: int = 0
+
+    def __post_init__(self) -> None:
+        qos.QosSpec.from_strings(self.qos, self.depth)
+        if self.max_frames < 0 or self.wait_for_subscribers < 0 or self.seed < 0:
+            raise ParameterError('parameters max_frames, wait_for_subscribers and seed must '
+                                 'be >= 0')
+        if not self.seq and self.world not in ('urban', 'terrain'):
+            raise ParameterError(f'parameter world: {self.world!r} is not urban or terrain')
+
+    @property
+    def rig(self) -> StereoRig:
+        return StereoRig.paper(self.width, self.height)
+
+    def sequence(self, weather: WeatherParams | None) -> SequenceSpec:
+        """The catalog entry of ``seq`` (or a custom one), with ``weather`` if given."""
+        spec = (parse_sequence_id(self.seq) if self.seq
+                else custom_sequence('live', self.world, WeatherParams()))
+        if weather is None:
+            return spec
+        return SequenceSpec(spec.id, spec.world, spec.family, spec.level, weather)
+
+
+def _coerce(name: str, value: Any, want: type) -> Any:
+    if want is bool and isinstance(value, bool):
+        return value
+    if want is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if want is int and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if want is str and isinstance(value, str):
+        return value
+    raise ParameterError(f'parameter {name}: {value!r} is not a {want.__name__}')
+
+
+class SimNode(Node):
+    """Drives the simulator and publishes every capture; :meth:`run` is the loop."""
+
+    def __init__(self) -> None:
+        super().__init__('sim')
+        dyn = ParameterDescriptor(dynamic_typing=True)
+        values = {}
+        for f in fields(SimNodeConfig):
+            self.declare_parameter(f.name, f.default, dyn)
+            values[f.name] = _coerce(f.name, self.get_parameter(f.name).value, type(f.default))
+        self.config = SimNodeConfig(**values)
+        base = self.config.sequence(None).weather
+        for name in PARAMETER_NAMES:
+            self.declare_parameter(name, getattr(base, name), dyn)
+        self.weather = self._weather_from({n: self.get_parameter(n).value
+                                           for n in PARAMETER_NAMES})
+        self.spec = self.config.sequence(self.weather)
+        cfg = self.config
+        self.sim = Simulator(SimConfig(world=self.spec.world, seed=cfg.seed,
+                                       weather=self.weather, rig=cfg.rig, rate_hz=cfg.rate_hz,
+                                       epoch_ns=cfg.epoch_ns,
+                                       max_frames=cfg.max_frames or None))
+        self._pending_weather: Optional[WeatherParams] = None
+        self._lock = threading.Lock()
+        spec = qos.QosSpec.from_strings(cfg.qos, cfg.depth)
+        self._image_pubs = {cam: self.create_publisher(
+            Image, TOPICS.image(cam), qos.image_qos(spec.reliability, spec.depth))
+            for cam in CAMERAS}
+        self._info_pubs = {cam: self.create_publisher(
+            CameraInfo, TOPICS.info(cam), qos.camera_info_qos(spec.reliability, spec.depth))
+            for cam in CAMERAS}
+        self._odom_pub = self.create_publisher(Odometry, TOPICS.odom,
+                                               qos.odometry_qos(spec.reliability, spec.depth))
+        self._clock_pub = (self.create_publisher(Clock, TOPICS.clock, qos.clock_qos())
+                           if cfg.clock or not cfg.realtime else None)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.frames = 0
+        self.late_ns: list[int] = []
+
+    # ------------------------------------------------------------------ parameters
+
+    @staticmethod
+    def _weather_from(values: dict[str, Any]) -> WeatherParams:
+        return WeatherParams.from_mapping(
+            {n: _coerce(n, v, float) for n, v in values.items()})
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Weather changes are taken from the next frame; everything else needs a restart."""
+        changes = {}
+        for p in params:
+            if p.name not in PARAMETER_NAMES:
+                return SetParametersResult(successful=False, reason=(
+                    f'{p.name} shapes the world, the car or the streams; restart the sim node '
+                    'to change it (weather parameters change live)'))
+            changes[p.name] = p.value
+        try:
+            weather = self._weather_from({**self.weather.as_dict(), **changes})
+        except VslamWeatherError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        for name in ROAD_PARAMETERS:
+            if getattr(weather, name) != getattr(self.weather, name):
+                return SetParametersResult(successful=False, reason=(
+                    f'{name} is baked into the road texture at start-up; restart the sim '
+                    'node with the new value'))
+        with self._lock:
+            self._pending_weather = weather
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ publishing
+
+    def _publish(self, frame: SimFrame) -> None:
+        stamp = frame.stamp_ns
+        rig = self.config.rig
+        if self._clock_pub is not None:
+            self._clock_pub.publish(messages.clock_msg(stamp))
+        buf = frame.buffers
+        for cam, rgb in (('left', buf.left_rgb), ('right', buf.right_rgb)):
+            frame_id = FRAME_IDS.optical(cam)
+            self._image_pubs[cam].publish(messages.image_msg(rgb, stamp, frame_id))
+            self._info_pubs[cam].publish(messages.camera_info_msg(rig, cam, stamp, frame_id))
+        self._odom_pub.publish(messages.odometry_msg(
+            body_ned_to_base_flu(frame.T_ned_body), stamp, FRAME_IDS.map, FRAME_IDS.base,
+            twist=(frame.linear_base_mps, frame.angular_base_radps)))
+        self.frames += 1
+
+    def _wait_for_subscribers(self) -> bool:
+        wanted = self.config.wait_for_subscribers
+        while wanted and rclpy.ok():
+            if max(p.get_subscription_count() for p in self._image_pubs.values()) >= wanted:
+                return True
+            time.sleep(0.05)
+        return rclpy.ok()
+
+    def run(self) -> int:
+        executor = SingleThreadedExecutor()
+        executor.add_node(self)
+        spinner = threading.Thread(target=self._spin, args=(executor,), daemon=True,
+                                   name='parameters')
+        spinner.start()
+        cfg = self.config
+        self.get_logger().info(
+            f'simulating {self.spec.id} ({self.spec.world}, weather '
+            f'{self.weather.to_string()}) at {cfg.width}x{cfg.height}, {cfg.rate_hz:g} Hz, '
+            f'{"real time" if cfg.realtime else "as fast as possible with /clock"}'
+            f'{", looping" if cfg.loop else ""}')
+        started = time.monotonic()
+        try:
+            if self._wait_for_subscribers():
+                started = time.monotonic()
+                self._loop(started)
+                for pub in (*self._image_pubs.values(), self._odom_pub):
+                    pub.wait_for_all_acked(Duration(seconds=2))
+        except KeyboardInterrupt:
+            pass
+        finally:
+            elapsed = time.monotonic() - started
+            print(self.report(elapsed), flush=True)
+            executor.shutdown(timeout_sec=1.0)
+            spinner.join(timeout=2.0)
+        return 0
+
+    def _loop(self, started: float) -> None:
+        period_s = 1.0 / self.config.rate_hz
+        for frame in self.sim.frames(loop=self.config.loop):
+            if not rclpy.ok():
+                return
+            if self.config.realtime:
+                delay = started + frame.index * period_s - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                else:
+                    self.late_ns.append(int(-delay * 1e9))
+            self._publish(frame)
+            with self._lock:
+                pending, self._pending_weather = self._pending_weather, None
+            if pending is not None:
+                self.sim.set_weather(pending)
+                self.weather = pending
+                self.get_logger().info(f'weather now {pending.to_string()}')
+
+    def _spin(self, executor: SingleThreadedExecutor) -> None:
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+
+    def report(self, elapsed_s: float) -> str:
+        fps = self.frames / elapsed_s if elapsed_s > 0 else 0.0
+        late = (f'{len(self.late_ns)} frames late (max {max(self.late_ns) / 1e6:.1f} ms)'
+                if self.late_ns else 'none late')
+        route = 'route complete' if self.sim.controller.finished else 'route not finished'
+        return (f'{PROG}: {self.spec.id}: published {self.frames} frames in {elapsed_s:.2f} s '
+                f'({fps:.1f} frames/s), {route}; {late}')
+
+    def destroy_node(self) -> None:
+        self.sim.close()
+        super().destroy_node()
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    return run_node(lambda _rest: SimNode(), argv, prog=PROG)
+
+
+if __name__ == '__main__':
+    import sys
+
+    sys.exit(main())

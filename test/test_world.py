@@ -13,29 +13,13 @@ from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import world as world_mod
 from vslam_weather_ros.sim.render import StereoRenderer, add_stereo_cameras, yaw_pitch_quat
-from vslam_weather_ros.sim.world import WORLDS, build_world
+from vslam_weather_ros.sim.world import WORLDS, build_world, route_poses_flu
 from vslam_weather_ros.weather import WeatherParams
 
 
 def _compiled(world: str, seed: int = 3, **kw) -> tuple[world_mod.WorldSpec, mujoco.MjModel]:
     ws = build_world(world, seed=seed, **kw)
     return ws, ws.spec.compile()
-
-
-def route_poses_flu(ws: world_mod.WorldSpec, count: int) -> list[tuple[np.ndarray, float]]:
-    """``count`` camera-rig poses (position FLU, yaw) spread along the world's route legs."""
-    legs = [(np.array([a[0], -a[1]]), np.array([b[0], -b[1]])) for a, b in ws.legs_ned]
-    lengths = np.array([np.linalg.norm(b - a) for a, b in legs])
-    out = []
-    for s in (np.arange(count) + 0.5) / count * lengths.sum():
-        i = int(np.searchsorted(np.cumsum(lengths), s))
-        a, b = legs[i]
-        t = (s - np.cumsum(lengths)[i] + lengths[i]) / lengths[i]
-        p = a + (b - a) * t
-        yaw = math.atan2(*(b - a)[::-1])
-        z = float(ws.ground_height_flu(np.array([p[0]]), np.array([p[1]]))[0])
-        out.append((np.array([p[0], p[1], z]), yaw))
-    return out
 
 
 def test_unknown_world_lists_valid_names() -> None:
@@ -141,10 +125,11 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     assert counts['leaf'] >= 300      # street/garden trees and the forest ring
     assert counts['metal'] >= 30      # street lights and sign posts
     assert urban.geom_type.tolist().count(mujoco.mjtGeom.mjGEOM_PLANE) == 1
-    assert terrain.ngeom < urban.ngeom / 3
+    objects = int(np.sum(terrain.geom_type != mujoco.mjtGeom.mjGEOM_HFIELD))
+    assert objects < urban.ngeom / 4
     tcounts = _material_counts(terrain)
     assert tcounts['rock'] >= 40 and 10 <= tcounts['leaf'] <= 60
-    assert terrain.nhfield == 128     # 8 x 8 tiles, near and far level of detail
+    assert terrain.nhfield == 192     # 8 x 8 tiles, three levels of detail
 
 
 def test_houses_line_both_sides_of_every_leg() -> None:

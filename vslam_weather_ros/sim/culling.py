@@ -43,30 +43,34 @@ def scene_geom_view(scene: mujoco.MjvScene) -> tuple[np.ndarray, np.ndarray]:
     return raw.view(_GEOM_DTYPE).reshape(scene.maxgeom), raw
 
 
-#: Level-of-detail convention: a model geom named ``<x>__lod_near`` is drawn only closer than
-#: the model numeric ``lod_switch_m`` to the camera, ``<x>__lod_far`` only beyond it.
-LOD_NEAR_SUFFIX = '__lod_near'
-LOD_FAR_SUFFIX = '__lod_far'
+#: Level-of-detail convention: a model geom named ``<x>__lod<k>`` is drawn only while its
+#: distance to the camera lies in ``[switch[k-1], switch[k])``, with ``switch`` the data of
+#: the model numeric ``lod_switch_m`` (ascending metres; switch[-1] = 0, switch[n] = inf).
+LOD_SUFFIX = '__lod'
 LOD_SWITCH_NUMERIC = 'lod_switch_m'
+
+
+def lod_name(base: str, level: int) -> str:
+    return f'{base}{LOD_SUFFIX}{level}'
 
 
 def lod_ranges(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray] | None:
     """Per model geom (min, max) camera distance for drawing, from the LOD naming convention.
 
-    Returns None when the model has no LOD geoms (then nothing is distance-switched).
+    Returns None when the model has no ``lod_switch_m`` numeric (nothing is switched).
     """
     nid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, LOD_SWITCH_NUMERIC)
     if nid < 0:
         return None
-    switch = float(model.numeric_data[model.numeric_adr[nid]])
+    adr, size = model.numeric_adr[nid], model.numeric_size[nid]
+    edges = np.concatenate([[0.0], model.numeric_data[adr:adr + size], [np.inf]])
     lo = np.zeros(model.ngeom, np.float32)
     hi = np.full(model.ngeom, np.inf, np.float32)
     for i in range(model.ngeom):
         name = model.geom(i).name
-        if name.endswith(LOD_NEAR_SUFFIX):
-            hi[i] = switch
-        elif name.endswith(LOD_FAR_SUFFIX):
-            lo[i] = switch
+        head, sep, level = name.rpartition(LOD_SUFFIX)
+        if sep and head and level.isdigit() and int(level) < edges.size - 1:
+            lo[i], hi[i] = edges[int(level)], edges[int(level) + 1]
     return lo, hi
 
 

@@ -195,8 +195,12 @@ def terrain_ground(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
     soil_mask = smoothstep(0.55, 0.68, fbm(rng, size, beta=2.3))
     rock_mask = smoothstep(0.7, 0.8, fbm(rng, size, beta=2.5))
     img = mix(mix(g, s, soil_mask), r, rock_mask)
-    # Tufts: small dark/bright grass clumps for fine detail.
+    # Muted, uneven field colour (sun-bleached and darker damp patches).
+    dry = colorize((0.46, 0.44, 0.28), fbm(rng, size, beta=2.2), 0.25)
+    img = mix(img, dry, 0.45 * smoothstep(0.35, 0.75, fbm(rng, size, beta=2.8)))
+    # Tufts and grain: small dark/bright clumps give the near ground its fine detail.
     img *= 1.0 + 0.25 * speckle(rng, size, 0.02)[..., None]
+    img *= 1.0 + 0.22 * (2.0 * fbm(rng, size, beta=0.3)[..., None] - 1.0)
     return img
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import textures as tx
-from vslam_weather_ros.sim.culling import LOD_FAR_SUFFIX, LOD_NEAR_SUFFIX, LOD_SWITCH_NUMERIC
+from vslam_weather_ros.sim.culling import LOD_SWITCH_NUMERIC, lod_name
 from vslam_weather_ros.weather import WeatherParams
 
 WORLDS: tuple[str, ...] = ('urban', 'terrain')
@@ -153,6 +153,25 @@ def apply_visual_settings(spec: mujoco.MjSpec, extent_m: float, *,
         light.diffuse = [0.75, 0.72, 0.66]
         light.ambient = [0.42, 0.44, 0.48]
         light.specular = [0.2, 0.2, 0.2]
+
+
+def route_poses_flu(world: WorldSpec, count: int) -> list[tuple[np.ndarray, float]]:
+    """``count`` poses (ground position FLU (3,), yaw rad) evenly spread along the road legs.
+
+    For tools and tests that need views along the route without driving the car (benchmarks,
+    ORB counts, sample frames).  Position z is the ground height; add the camera mount.
+    """
+    legs = _legs_flu(world.legs_ned)
+    lengths = np.array([np.linalg.norm(b - a) for a, b in legs])
+    ends = np.cumsum(lengths)
+    out = []
+    for s in (np.arange(count) + 0.5) / count * ends[-1]:
+        i = int(np.searchsorted(ends, s))
+        a, b = legs[i]
+        p = a + (b - a) * (s - ends[i] + lengths[i]) / lengths[i]
+        z = float(world.ground_height_flu(np.array([p[0]]), np.array([p[1]]))[0])
+        out.append((np.array([p[0], p[1], z]), math.atan2(b[1] - a[1], b[0] - a[0])))
+    return out
 
 
 def _road_texture(rng: np.random.Generator, weather: WeatherParams) -> np.ndarray:
@@ -350,7 +369,7 @@ class _UrbanBuilder(_Builder):
             self.material(f'paint{i}', rgba=color + (1.0,), specular=0.5, shininess=0.6)
 
     def ground(self) -> None:
-        self.geom('plane', (400.0, 400.0, 1.0), (0.0, -60.0, 0.0), material='grass',
+        self.geom('plane', (400.0, 400.0, 20.0), (0.0, -60.0, 0.0), material='grass',
                   collide=True).name = 'ground'
 
     def roads(self) -> None:
@@ -634,7 +653,7 @@ class _TerrainBuilder(_Builder):
     CENTER_FLU = (-12.0, -41.0)
     ROUTE_RANGE_M = 22.0       # target height range along the route
     MAX_ROUTE_SLOPE = math.radians(9.0)
-    LOD_SWITCH_M = 150.0
+    LOD_SWITCH_M = (80.0, 180.0)  # tile-centre distances where resolution halves
 
     def build(self) -> WorldSpec:
         self.setup_visual((0.34, 0.54, 0.84), (0.80, 0.86, 0.92))
@@ -726,15 +745,18 @@ class _TerrainBuilder(_Builder):
                 (g[i + 1, j] * (1 - tx_) + g[i + 1, j + 1] * tx_) * ty)
 
     def tiles(self) -> None:
-        """8 x 8 heightfield tiles, each twice: full resolution near, 4x coarser far.
+        """8 x 8 heightfield tiles, each three times: full, 1/2 and 1/4 resolution.
 
         A CPU rasteriser pays per triangle: the full 513^2 field costs ~3x the suburb.  The
-        renderer switches each tile's two geoms by camera distance (culling.LOD_*), so only
-        the few tiles around the car are drawn at 1.4 m spacing.  Only the fine tiles collide.
+        renderer switches each tile's geoms by camera distance (culling.LOD_*), so only the
+        tiles around the car are drawn at 1.4 m spacing.  Only the full-resolution tiles
+        collide.  Where levels meet, coarse edges are chords of the fine ones; the heightfield
+        side walls close the seams (centimetres on the gentle field, more on the mountains).
         """
         s = self.TILE_SAMPLES - 1
         tile_m = 2 * self.HALF_SIZE_M / self.TILES
-        self.spec.add_numeric(name=LOD_SWITCH_NUMERIC, data=[self.LOD_SWITCH_M])
+        self.spec.add_numeric(name=LOD_SWITCH_NUMERIC, data=list(self.LOD_SWITCH_M),
+                              size=len(self.LOD_SWITCH_M))
         for r in range(self.TILES):
             for c in range(self.TILES):
                 block = self.grid[r * s:(r + 1) * s + 1, c * s:(c + 1) * s + 1]
@@ -743,14 +765,14 @@ class _TerrainBuilder(_Builder):
                 cx = self.xs[c * s] + tile_m / 2
                 cy = self.ys[r * s] + tile_m / 2
                 material = 'mountain' if self._box_distance(cx, cy) > 110.0 else 'ground'
-                for suffix, data, collide in ((LOD_NEAR_SUFFIX, block, True),
-                                              (LOD_FAR_SUFFIX, block[::4, ::4], False)):
-                    name = f'tile_{r}_{c}{suffix}'
+                for level in range(len(self.LOD_SWITCH_M) + 1):
+                    data = block[::2 ** level, ::2 ** level]
+                    name = lod_name(f'tile_{r}_{c}', level)
                     hf = self.spec.add_hfield(name=name, nrow=data.shape[0], ncol=data.shape[1],
                                               size=[tile_m / 2, tile_m / 2, span, 1.0])
                     hf.userdata = ((data - lo) / span).astype(np.float32).ravel().tolist()
                     g = self.geom('hfield', (0, 0, 0), (cx, cy, lo), material=material,
-                                  hfieldname=name, collide=collide)
+                                  hfieldname=name, collide=level == 0)
                     g.name = name
 
     def props(self) -> None:

@@ -85,3 +85,43 @@ def hills_world(world: str, *, seed: int = 0, weather: 'object' = None,
                     userdata=(heights / top).ravel().tolist())
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname='hills')
     return GroundWorld(world, spec, lambda x, y: float(height(x, y)), 2 * half_m)
+
+
+def play_when_subscribed(args: list, env: dict, node: 'object', topics: 'object',
+                         timeout: float = 60.0) -> str:
+    """Run the installed player paused; resume once ``topics`` have a publisher and subscriber.
+
+    A publisher sees a new subscription slightly before that subscription has matched the
+    publisher (discovery is two-sided), so frames sent at once after ``--wait-for-subscribers``
+    can be lost on the last-subscribed topic; resuming after a settle time avoids the race.
+    ``node`` is an rclpy node of the caller (graph queries and the ``~/resume`` call).
+    Returns the player's stdout + stderr; asserts exit code 0.
+    """
+    import subprocess
+    import time
+
+    import rclpy
+    from std_srvs.srv import Trigger
+
+    proc = subprocess.Popen([str(installed_executable('player')), *args, '--start-paused'],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + timeout
+        while not all(node.count_subscribers(t) >= 1 and node.count_publishers(t) >= 1
+                      for t in topics):
+            assert time.monotonic() < end and proc.poll() is None, 'no subscriber matched'
+            time.sleep(0.05)
+        time.sleep(0.5)
+        client = node.create_client(Trigger, '/player/resume')
+        assert client.wait_for_service(timeout_sec=20)
+        future = client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=20)
+        assert future.result() is not None and future.result().success
+        node.destroy_client(client)
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    return out + err

@@ -11,7 +11,7 @@ from contextlib import contextmanager
 from pathlib import Path
 import signal
 import subprocess
-from test.helpers import installed_executable, make_native_sequence
+from test.helpers import installed_executable, make_native_sequence, play_when_subscribed
 import time
 from typing import Iterator
 
@@ -22,7 +22,6 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
-from std_srvs.srv import Trigger
 
 from vslam_weather_ros.export import export, open_source
 from vslam_weather_ros.formats import bag as bagfmt
@@ -56,34 +55,7 @@ def _stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> tuple[int, str, s
 
 
 def _play(args: list[str], env: dict[str, str], node: Node) -> str:
-    """Run the player paused, resume it once the recorder is subscribed everywhere.
-
-    A publisher sees a new subscription slightly before that subscription has matched the
-    publisher (discovery is two-sided): frames sent at once after ``--wait-for-subscribers``
-    can be lost on the last-subscribed topic.  Resuming after a settle time avoids the race.
-    """
-    proc = subprocess.Popen([str(installed_executable('player')), *args, '--start-paused',
-                             '--rate', '0'], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        end = time.monotonic() + 30
-        while not all(node.count_subscribers(t) >= 1 and node.count_publishers(t) >= 1
-                      for t in STREAMS):
-            assert time.monotonic() < end and proc.poll() is None, 'no recorder subscription'
-            time.sleep(0.05)
-        time.sleep(0.5)
-        client = node.create_client(Trigger, '/player/resume')
-        assert client.wait_for_service(timeout_sec=20)
-        future = client.call_async(Trigger.Request())
-        rclpy.spin_until_future_complete(node, future, timeout_sec=20)
-        assert future.result() is not None and future.result().success
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate(timeout=10)
-    assert proc.returncode == 0, err
-    return out + err
+    return play_when_subscribed([*args, '--rate', '0'], env, node, STREAMS)
 
 
 def _bag_stamps(bag: Path) -> dict[str, list[int]]:
@@ -260,3 +232,14 @@ def test_core_counts_incomplete_frames(tmp_path: Path) -> None:
     assert stats.frames_written == 2
     assert stats.dropped == {'native: incomplete frame (no right image)': 1}
     assert [r.stamp_ns for r in open_sequence(tmp_path / 'n').records] == [100, 300]
+
+
+def test_config_yaml_mirrors_recorder_defaults() -> None:
+    from dataclasses import fields
+
+    from vslam_weather_ros.nodes.recorder import RecorderParams
+
+    root = Path(__file__).resolve().parents[1]
+    params = yaml.safe_load((root / 'config' / 'recorder.yaml').read_text())
+    params = params['recorder']['ros__parameters']
+    assert params == {f.name: f.default for f in fields(RecorderParams)}

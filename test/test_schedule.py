@@ -134,6 +134,7 @@ def test_prefetch_keeps_order_and_runs_ahead_in_parallel() -> None:
         return i * i
 
     with Prefetcher(load, range(12), workers=3, ahead=6) as pre:
+        assert pre.wait_ready(6, timeout_s=10.0) == 6 and pre.ready == 6  # the pre-roll
         out = list(pre)
     assert out == [(i, i * i) for i in range(12)]
     assert peak[0] >= 2

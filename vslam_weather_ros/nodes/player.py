@@ -41,6 +41,8 @@ from vslam_weather_ros.playback.source import (CAMERA_INFO_TYPE, CameraInfoPaylo
 from vslam_weather_ros.ros import messages, qos
 
 PROG = 'player'
+#: Longest wait for the decode-ahead queue to fill before the first frame.
+PREROLL_TIMEOUT_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -248,6 +250,7 @@ class PlayerNode(Node):
         self._late = LatenessStats()
         self._frames = 0
         self._messages = 0
+        self._first_ns = self._last_ns = 0
         for name, handler in (('pause', self._on_pause), ('resume', self._on_resume),
                               ('step', self._on_step)):
             self.create_service(Trigger, f'~/{name}', handler)
@@ -406,6 +409,9 @@ class PlayerNode(Node):
         return None
 
     def _publish(self, prepared: _Prepared) -> None:
+        self._last_ns = time.monotonic_ns()
+        if not self._frames:
+            self._first_ns = self._last_ns
         stamp_ns = prepared.slot.stamp_ns
         if self.config.restamp:
             stamp_ns = time.time_ns()
@@ -425,7 +431,6 @@ class PlayerNode(Node):
         spinner = threading.Thread(target=self._spin, args=(executor,), name='services',
                                    daemon=True)
         spinner.start()
-        started = time.monotonic()
         cfg = self.config
         self.get_logger().info(
             f'playing {self.source.describe()}: frames {self.schedule.first}..'
@@ -437,7 +442,6 @@ class PlayerNode(Node):
             if not self._wait_for_subscribers():
                 return 0
             self._publish_static_tf()
-            started = time.monotonic()
             self._play()
             self._drain()
         except KeyboardInterrupt:
@@ -447,7 +451,7 @@ class PlayerNode(Node):
                 self._finished = True
                 for done in self._steps:
                     done.set()
-            print(self.report(time.monotonic() - started), flush=True)
+            print(self.report(), flush=True)
             executor.shutdown(timeout_sec=1.0)
             spinner.join(timeout=2.0)
         return 0
@@ -470,6 +474,7 @@ class PlayerNode(Node):
         first = True
         with Prefetcher(self._prepare, iter(self.schedule), workers=cfg.workers,
                         ahead=cfg.prefetch) as frames:
+            frames.wait_ready(min(cfg.prefetch, len(self.schedule)), PREROLL_TIMEOUT_S)
             for slot, prepared in frames:
                 if first:
                     with self._lock:
@@ -494,12 +499,13 @@ class PlayerNode(Node):
         for pub in self._stream_pubs:
             pub.wait_for_all_acked(Duration(seconds=2))
 
-    def report(self, elapsed_s: float) -> str:
-        fps = self._frames / elapsed_s if elapsed_s > 0 else 0.0
-        late = self._late.summary()
+    def report(self) -> str:
+        """Counts, publication rate (first to last frame) and lateness; the end-of-run line."""
+        span_s = (self._last_ns - self._first_ns) / NS_PER_S if self._frames > 1 else 0.0
+        fps = (self._frames - 1) / span_s if span_s > 0 else 0.0
         return (f'{PROG}: {self.source.sequence_id}: published {self._frames} frames '
-                f'({self._messages} messages) in {elapsed_s:.2f} s ({fps:.1f} frames/s); '
-                f'{late}')
+                f'({self._messages} messages) in {span_s:.2f} s ({fps:.1f} frames/s); '
+                f'{self._late.summary()}')
 
     def destroy_node(self) -> None:
         self.source.close()

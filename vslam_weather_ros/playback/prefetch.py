@@ -10,7 +10,7 @@ reached, not earlier, so a corrupt frame 500 stops playback at frame 500 with it
 from __future__ import annotations
 
 from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from typing import Callable, Generic, Iterable, Iterator, TypeVar
 
 from vslam_weather_ros.errors import ParameterError
@@ -64,6 +64,16 @@ class Prefetcher(Generic[ItemT, ResultT]):
             raise
         self._fill()
         return item, result
+
+    def wait_ready(self, count: int, timeout_s: float) -> int:
+        """Block until the next ``count`` loads are done (or ``timeout_s``); returns how many are.
+
+        The player calls this once before starting its clock (a pre-roll), so the first
+        frames at 1x leave on time instead of waiting for a cold decoder.
+        """
+        head = [f for _, f in list(self._pending)[:max(0, count)]]
+        wait(head, timeout=timeout_s)
+        return sum(1 for f in head if f.done())
 
     @property
     def ready(self) -> int:

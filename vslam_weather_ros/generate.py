@@ -79,10 +79,14 @@ class GenerationResult:
     route_completed: bool
     route_length_m: float
     skipped: bool = False
+    #: Of ``seconds``: world build, compile, settling and GL set-up before the first frame.
+    setup_seconds: float = 0.0
 
     @property
     def fps(self) -> float:
-        return self.frames / self.seconds if self.seconds > 0 else 0.0
+        """Steady-state frames per second (set-up excluded), PNG writing included."""
+        loop_s = self.seconds - self.setup_seconds
+        return self.frames / loop_s if loop_s > 0 else 0.0
 
 
 def _route_frame_count(config: SimConfig) -> int:
@@ -166,6 +170,7 @@ def generate_sequence(spec: SequenceSpec, out_dir: str | os.PathLike[str],
                 total=total, unit='frame', desc=spec.id, disable=not progress,
                 position=progress_position, leave=progress_position is None,
                 dynamic_ncols=True) as bar:
+        setup_s = time.perf_counter() - start
         for frame in sim:
             buf = frame.buffers
             writer.write(frame.stamp_ns, buf.left_rgb, buf.right_rgb, frame.T_ned_body,
@@ -180,7 +185,8 @@ def generate_sequence(spec: SequenceSpec, out_dir: str | os.PathLike[str],
         writer.meta = replace(writer.meta, extra={**writer.meta.extra,
                                                   'route': _route_summary(sim, length_m, frames)})
     seconds = time.perf_counter() - start
-    return GenerationResult(spec.id, path, frames, seconds, sim.controller.finished, length_m)
+    return GenerationResult(spec.id, path, frames, seconds, sim.controller.finished, length_m,
+                            setup_seconds=setup_s)
 
 
 def parse_shard(text: str) -> tuple[int, int]:

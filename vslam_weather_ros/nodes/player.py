@@ -43,6 +43,8 @@ from vslam_weather_ros.ros import messages, qos
 PROG = 'player'
 #: Longest wait for the decode-ahead queue to fill before the first frame.
 PREROLL_TIMEOUT_S = 5.0
+#: Pause after --wait-for-subscribers is met, for the subscribers to match us in turn.
+SUBSCRIBER_SETTLE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -294,8 +296,8 @@ class PlayerNode(Node):
         return makers.get(channel.type_name, qos.image_qos)(reliability, spec.depth)
 
     def _static_tf_publisher(self):  # noqa: ANN202
-        if self.source.rig is None:
-            return None
+        if self.source.rig is None or any(ch.topic == '/tf_static' for ch in self._channels):
+            return None  # no rig, or the source replays its own recorded /tf_static
         if not messages.tf2_msgs_available():
             mounts = ', '.join(f'{cam} {self.source.rig.mount_ned(cam).tolist()}'
                                for cam in ('left', 'right'))
@@ -389,7 +391,10 @@ class PlayerNode(Node):
             counts = [p.get_subscription_count() for p in self._stream_pubs]
             # Topics nobody subscribes to do not hold playback (a VO may skip odometry).
             if any(counts) and all(c >= wanted for c in counts if c):
-                return True
+                # Discovery is two-sided: we see a subscription slightly before it has
+                # matched us, and a reader drops samples of writers it does not know yet.
+                time.sleep(SUBSCRIBER_SETTLE_S)
+                return rclpy.ok()
             self._sleep(50_000_000)
         return False
 

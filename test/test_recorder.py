@@ -16,6 +16,7 @@ import time
 from typing import Iterator
 
 from mcap.stream_reader import StreamReader
+from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 import rclpy
@@ -157,28 +158,40 @@ def _wait_subscribed(pub: object, timeout: float = 20.0) -> None:
         time.sleep(0.05)
 
 
+def _odom_bytes(stamp_ns: int) -> bytes:
+    pose = Pose(np.array([stamp_ns * 1e-9, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0]))
+    return bagfmt.serialize(bagfmt.odometry_message(pose, stamp_ns), bagfmt.ODOMETRY)
+
+
 def test_best_effort_publisher_recorded_and_sigkill_leaves_readable_data(
         tmp_path: Path, ros_env: dict[str, str], ros_node: Node) -> None:
-    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-    pub = ros_node.create_publisher(Image, TOPICS.left_image, qos)
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+    pubs = {TOPICS.left_image: ros_node.create_publisher(Image, TOPICS.left_image, qos),
+            TOPICS.right_image: ros_node.create_publisher(Image, TOPICS.right_image, qos),
+            TOPICS.odom: ros_node.create_publisher(Odometry, TOPICS.odom, qos)}
     out = tmp_path / 'crash'
-    args = ['--out', str(out), '--topics', TOPICS.left_image, '--chunk-kib', '64',
-            '--flush-interval', '0.2']
+    args = ['--out', str(out), '--format', 'both', '--chunk-kib', '64', '--flush-interval',
+            '0.2', '--topics', ','.join(pubs)]
+    stamps_sent = [1_000_000_000 + i * 33_000_000 for i in range(40)]
     with started('recorder', args, ros_env) as rec:
-        _wait_subscribed(pub)
-        for i in range(40):
-            pub.publish(_image_bytes(1_000_000_000 + i * 33_000_000))
+        for pub in pubs.values():
+            _wait_subscribed(pub)
+        time.sleep(0.5)
+        for stamp in stamps_sent:
+            pubs[TOPICS.left_image].publish(_image_bytes(stamp))
+            pubs[TOPICS.right_image].publish(_image_bytes(stamp))
+            pubs[TOPICS.odom].publish(_odom_bytes(stamp))
             time.sleep(0.01)
-        time.sleep(1.0)  # > flush interval: everything so far is in complete chunks
+        time.sleep(1.0)  # > flush interval: everything so far is in complete chunks / lines
         rec.kill()
         rec.wait(timeout=10)
-        _, stderr = rec.communicate(timeout=10)
     assert rec.returncode == -signal.SIGKILL
-    assert not (out / 'metadata.yaml').exists()
+    bag = tmp_path / 'crash_bag'
+    assert not (bag / 'metadata.yaml').exists()
     stamps, channels = [], []
     try:
-        for record in StreamReader(str(out / 'crash.mcap'), validate_crcs=True).records:
-            if type(record).__name__ == 'Message':
+        for record in StreamReader(str(bag / 'crash_bag.mcap'), validate_crcs=True).records:
+            if type(record).__name__ == 'Message' and record.channel_id == 1:
                 stamps.append(bagfmt.header_stamp_ns(record.data))
             elif type(record).__name__ == 'Channel':
                 channels.append(record)
@@ -186,11 +199,19 @@ def test_best_effort_publisher_recorded_and_sigkill_leaves_readable_data(
         pass
     # best effort on localhost loses little; what arrived is on disk, in order
     assert len(stamps) >= 30, stamps
-    assert stamps == sorted(stamps)
+    assert stamps == sorted(stamps) and set(stamps) <= set(stamps_sent)
     assert 'reliability: best_effort' in channels[0].metadata['offered_qos_profiles']
+    # native: consistent up to its last line (every listed image is complete and right)
+    seq = open_sequence(out)
+    assert len(seq) >= 30
+    for rec_ in seq.records:
+        left, right = seq.read_images(rec_.index)
+        assert (left == rec_.stamp_ns % 251).all() and (right == rec_.stamp_ns % 251).all()
+        assert rec_.T_ned_body.position[0] == pytest.approx(rec_.stamp_ns * 1e-9)
     # never overwritten: a second recorder on the same name refuses
-    again = subprocess.run([str(installed_executable('recorder')), '--out', str(out)],
-                           env=ros_env, capture_output=True, text=True, timeout=30)
+    again = subprocess.run([str(installed_executable('recorder')), '--out', str(out),
+                            '--format', 'both'], env=ros_env, capture_output=True, text=True,
+                           timeout=30)
     assert again.returncode == 1
     assert 'exists already' in again.stderr and len(again.stderr.strip().splitlines()) == 1
 

@@ -413,6 +413,17 @@ def test_list_shows_catalog_and_local_sequences(tmp_path: Path, ros_env: dict) -
     assert lines[-1].startswith('1/36 catalog sequences present, 1 others')
 
 
+def test_catalog_alias_finds_the_canonical_folder(tmp_path: Path, ros_env: dict) -> None:
+    """``urban_snow_0`` is ``urban_snow`` (road cover 0 % is the default level)."""
+    make_native_sequence(tmp_path / 'urban_snow', frames=2, width=32, height=24,
+                         sequence_id='urban_snow')
+    done = subprocess.run([str(installed_executable('player')), '--seq', 'urban_snow_0',
+                           '--data-root', str(tmp_path), '--rate', '0'], env=ros_env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert 'urban_snow: published 2 frames (10 messages)' in done.stdout
+
+
 def test_config_yaml_mirrors_player_defaults() -> None:
     from vslam_weather_ros.nodes.player import PlayerConfig
 

@@ -39,6 +39,7 @@ from vslam_weather_ros.playback.source import (CAMERA_INFO_TYPE, CameraInfoPaylo
                                                FrameSource, IMAGE_TYPE, ODOMETRY_TYPE,
                                                open_source)
 from vslam_weather_ros.ros import messages, qos
+from vslam_weather_ros.topics import TOPICS
 
 PROG = 'player'
 #: Longest wait for the decode-ahead queue to fill before the first frame.
@@ -234,13 +235,17 @@ class PlayerNode(Node):
         super().__init__('player', parameter_overrides=cli_overrides(args))
         self.config = self._read_config()
         self.source = self._open_source()
-        self.schedule = Schedule(self.source.stamps_ns, self.config.playback)
+        try:
+            self.schedule = Schedule(self.source.stamps_ns, self.config.playback)
+        except BaseException:
+            self.source.close()
+            raise
         spec = self.config.qos_spec
         self._channels = self.source.channels
         self._classes = [messages.message_class(ch.type_name) for ch in self._channels]
         self._stream_pubs = [self.create_publisher(cls, ch.topic, self._qos_for(ch, spec))
                              for ch, cls in zip(self._channels, self._classes)]
-        self._clock_pub = (self.create_publisher(Clock, '/clock', qos.clock_qos())
+        self._clock_pub = (self.create_publisher(Clock, TOPICS.clock, qos.clock_qos())
                            if self.config.clock else None)
         self._tf_pub = self._static_tf_publisher()
         self._lock = threading.Lock()
@@ -277,11 +282,11 @@ class PlayerNode(Node):
         located = paths.locate(cfg.seq, root)
         if located is None:
             try:
-                catalog.parse_sequence_id(cfg.seq)
+                canonical = catalog.parse_sequence_id(cfg.seq).id  # urban_snow_0 -> urban_snow
             except CatalogError as err:
                 raise CatalogError(f'{err}; nothing named {cfg.seq!r} under {root} either') \
                     from err
-            located = paths.resolve_sequence(cfg.seq, root)  # raises where/what/how
+            located = paths.resolve_sequence(canonical, root)  # or raises where/what/how
         return open_source(located.path, located.kind)
 
     @staticmethod
@@ -296,7 +301,7 @@ class PlayerNode(Node):
         return makers.get(channel.type_name, qos.image_qos)(reliability, spec.depth)
 
     def _static_tf_publisher(self):  # noqa: ANN202
-        if self.source.rig is None or any(ch.topic == '/tf_static' for ch in self._channels):
+        if self.source.rig is None or any(ch.topic == TOPICS.tf_static for ch in self._channels):
             return None  # no rig, or the source replays its own recorded /tf_static
         if not messages.tf2_msgs_available():
             mounts = ', '.join(f'{cam} {self.source.rig.mount_ned(cam).tolist()}'
@@ -307,7 +312,7 @@ class PlayerNode(Node):
             return None
         from tf2_msgs.msg import TFMessage
 
-        return self.create_publisher(TFMessage, '/tf_static', qos.static_tf_qos())
+        return self.create_publisher(TFMessage, TOPICS.tf_static, qos.static_tf_qos())
 
     # -------------------------------------------------------------------------- services
 

@@ -11,9 +11,9 @@ stereo_vo:
     depth: 30                    # subscription history: frames buffered while the VO is busy
     max_pending: 30              # unpaired images kept per camera while waiting for the other
     # features and stereo matching
-    max_features: 1000           # Shi-Tomasi corners per keyframe
-    quality_level: 0.005
-    min_distance_px: 8
+    max_features: 1500           # Shi-Tomasi corners per keyframe
+    quality_level: 0.001
+    min_distance_px: 5
     klt_window_px: 21
     klt_levels: 3
     max_row_error_px: 1.0        # rectified pair: a stereo match must stay on its row

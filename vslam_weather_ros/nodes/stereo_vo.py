@@ -94,6 +94,8 @@ class StereoVoNode(Node):
         self._was_lost = False
         self.published = 0
         self.dropped_unpaired = 0
+        self.dropped_late = 0
+        self._last_stamp: Optional[int] = None
         for cam in ('left', 'right'):
             self.create_subscription(Image, TOPICS.image(cam),
                                      lambda msg, c=cam: self._on_image(c, msg), profile)
@@ -118,11 +120,11 @@ class StereoVoNode(Node):
             return
         left = self._pending['left'].pop(stamp)
         right = self._pending['right'].pop(stamp)
-        # Pairs older than this one can never complete any more (stamps increase).
-        for side in self._pending.values():
-            for old in [s for s in side if s < stamp]:
-                del side[old]
-                self.dropped_unpaired += 1
+        # Older halves stay: the two topics are delivered independently, so the other half of
+        # an older pair may still be queued.  _trim bounds what waits.
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            self.dropped_late += 1  # completed after a newer pair was processed
+            return
         self._ready.append((stamp, left, right))
         self._drain()
 
@@ -143,8 +145,11 @@ class StereoVoNode(Node):
             self._vo = StereoVO(rig, self.vo_config)
             self.get_logger().info(f'rig from camera_info: {rig.width}x{rig.height}, '
                                    f'fx={rig.fx:g}, baseline={rig.baseline_m:g} m')
+        self._ready.sort(key=lambda item: item[0])
         while self._ready:
-            self._process(*self._ready.pop(0))
+            stamp, left, right = self._ready.pop(0)
+            self._last_stamp = stamp
+            self._process(stamp, left, right)
 
     def _trim(self) -> None:
         for side in self._pending.values():
@@ -183,7 +188,7 @@ class StereoVoNode(Node):
             f'stereo_vo done: {stats.get("frames", 0)} pairs, {self.published} poses published, '
             f'{stats.get("lost", 0)} lost, {stats.get("keyframes", 0)} keyframes, '
             f'{stats.get("ms_per_frame", 0.0):.1f} ms/pair, {self.dropped_unpaired} unpaired '
-            f'images dropped')
+            f'images dropped, {self.dropped_late} pairs completed too late')
         super().destroy_node()
 
 

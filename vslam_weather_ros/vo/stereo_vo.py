@@ -51,9 +51,9 @@ class StereoVoConfig:
     Pixel quantities are for the image as given (they are not rescaled with resolution).
     """
 
-    max_features: int = 1000
-    quality_level: float = 0.005
-    min_distance_px: int = 8
+    max_features: int = 1500
+    quality_level: float = 0.001
+    min_distance_px: int = 5
     klt_window_px: int = 21
     klt_levels: int = 3
     max_row_error_px: float = 1.0

@@ -70,6 +70,7 @@ class WeatherPreview:
         self.rig = rig or StereoRig()
         built = build_world(world, seed=seed, weather=weather, width=self.rig.width,
                             height=self.rig.height)
+        self.world = built
         x, y = position_flu
         z = built.ground_height(x, -y)  # ground_height takes NED (x, y)
         body = built.spec.worldbody.add_body(

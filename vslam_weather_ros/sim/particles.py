@@ -44,7 +44,7 @@ GEOM_DTYPE = np.dtype({
 _GEOM_TYPE = {'rain': int(mujoco.mjtGeom.mjGEOM_BOX), 'snow': int(mujoco.mjtGeom.mjGEOM_SPHERE),
               'leaves': int(mujoco.mjtGeom.mjGEOM_BOX), 'dust': int(mujoco.mjtGeom.mjGEOM_SPHERE)}
 #: Box centre ahead of the cameras along the viewing direction (m): little is wasted behind.
-BOX_FORWARD_M = 7.0
+BOX_FORWARD_M = 5.5
 #: Particles closer than this to the lens are dropped (inside the near clip plane anyway).
 MIN_RANGE_M = 0.1
 _view_cache: dict[int, np.ndarray] = {}
@@ -134,12 +134,13 @@ class ParticleHook:
             centre is their mean position, so every camera of one frame sees exactly the same
             particles.
         fovx_deg, fovy_deg: the cameras' fields of view, for frustum culling.
-        far_m: particles beyond this range are not drawn (sub-pixel anyway).
+        far_m: particles beyond this depth are not drawn: a 8 mm streak is 0.2 px wide at
+            15 m on the paper's rig, and on llvmpipe every drawn geom costs ~20-100 us.
     """
 
     def __init__(self, species: Sequence[ParticleSpecies], *, seed: int,
                  camera_names: Sequence[str] | None = None,
-                 fovx_deg: float = 90.0, fovy_deg: float = 73.74, far_m: float = 30.0) -> None:
+                 fovx_deg: float = 90.0, fovy_deg: float = 73.74, far_m: float = 15.0) -> None:
         self.camera_names = tuple(camera_names) if camera_names is not None else None
         self._tan_x = math.tan(math.radians(fovx_deg) / 2.0) * 1.05
         self._tan_y = math.tan(math.radians(fovy_deg) / 2.0) * 1.05

@@ -14,9 +14,9 @@ The mapping, in short (levels are the AirSim intensities, 0..1):
   to zero.  ``beta = 2.996 / V`` (5 % contrast threshold), the same for R, G and B (fog droplets
   are much larger than the wavelength), grey-white airlight.
 * **dust**: heavier than fog at the same level (``V = 300 m`` at 0.25 down to ``12 m`` at 1.0,
-  green channel), per-channel extinction stronger in blue than red, ochre airlight, dimmer warm sun and
-  fine wind-blown grains as real 3-D particles.  At 75-100 % nothing beyond ~30-40 m survives,
-  which is what makes the paper's terrain runs lose tracking.
+  green channel), per-channel extinction stronger in blue than red, ochre airlight, dimmer warm
+  sun and fine wind-blown grains as real 3-D particles.  At 75-100 % nothing beyond ~30-40 m
+  survives, which is what makes the paper's terrain runs lose tracking.
 * **rain / snow**: a faint haze (``beta`` grows with intensity^0.63, the classic rain-rate law),
   overcast grey airlight and sky, dimmer sun; plus 3-D particles: rain streaks whose length is
   fall speed (9 m/s) x exposure (1/60 s), snow flakes drifting at ~1 m/s with wind and sway.
@@ -146,11 +146,11 @@ LEAF_FALL_MPS = 1.2
 WIND_MPS = (1.2, 0.8)
 DUST_WIND_MPS = (6.0, 3.5)
 #: Box around the car the particles live in (forward offset applied in particles.py).
-PARTICLE_BOX_M = (16.0, 16.0, 8.0)
-DUST_BOX_M = (12.0, 12.0, 5.0)
+PARTICLE_BOX_M = (14.0, 14.0, 7.0)
+DUST_BOX_M = (10.0, 10.0, 5.0)
 #: Particles in the box at intensity 1.0 (linear in intensity).  Chosen for what the camera
 #: shows (streaks beyond ~15 m are sub-pixel), not to count real drops; see docs/weather.md.
-MAX_COUNT = {'rain': 1000, 'snow': 1000, 'leaves': 240, 'dust': 600}
+MAX_COUNT = {'rain': 800, 'snow': 800, 'leaves': 200, 'dust': 500}
 
 
 @dataclass(frozen=True)

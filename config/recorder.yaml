@@ -15,3 +15,5 @@ recorder:
     discovery_timeout: 5.0  # s to learn the type of a topic not in the defaults
     duration: 0.0           # stop after this many s (0 = until SIGINT/SIGTERM)
     sequence_id: ''         # written into sequence.yaml and the bag's custom_data
+    split_mib: 0            # start a new .mcap file of the bag past this many MiB (0 = never)
+    split_duration: 0.0     # ... or past this many seconds of log time (0 = never)

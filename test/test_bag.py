@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 import subprocess
 import sys
+from test.helpers import make_native_sequence
 
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
@@ -12,7 +13,6 @@ from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
 
-from test.helpers import make_native_sequence
 from vslam_weather_ros.errors import RecorderError, SequenceError
 from vslam_weather_ros.export import export, open_source
 from vslam_weather_ros.formats import bag as bagfmt
@@ -193,3 +193,29 @@ def test_header_stamp_without_decoding(exported: tuple[Path, Path]) -> None:
     with bagfmt.open_bag(bag) as reader:
         for m in reader.messages([TOPICS.odom, TOPICS.left_info]):
             assert bagfmt.header_stamp_ns(m.data) == m.log_time_ns
+
+
+def test_split_bag_is_one_rosbag2_with_several_files(tmp_path: Path) -> None:
+    bag = tmp_path / 'split'
+    string = bagfmt.typestore().types['std_msgs/msg/String']
+    with bagfmt.SplitBagWriter(bag, max_bytes=200_000, custom_data={'k': 'v'}) as writer:
+        writer.add_topic('/s', 'std_msgs/msg/String')
+        for i in range(50):
+            writer.write('/s', 1000 + i, bagfmt.serialize(string(data=f'{i:04d}' * 5000),
+                                                          'std_msgs/msg/String'))
+    files = sorted(p.name for p in bag.glob('*.mcap'))
+    assert len(files) >= 4 and files[0] == 'split_0.mcap'
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['relative_file_paths'] == [f'split_{i}.mcap' for i in range(len(files))]
+    assert info['message_count'] == 50
+    assert info['topics_with_message_count'][0]['message_count'] == 50
+    per_file = []
+    for name in info['relative_file_paths']:
+        with open(bag / name, 'rb') as stream:
+            per_file.append(sum(1 for _ in make_reader(stream).iter_messages()))
+    assert per_file == [f['message_count'] for f in info['files']] and sum(per_file) == 50
+    with bagfmt.open_bag(bag) as reader:
+        got = [(m.log_time_ns, bagfmt.deserialize(m.data, m.msgtype).data[:4])
+               for m in reader.messages()]
+        assert reader.custom_data == {'k': 'v'}
+    assert got == [(1000 + i, f'{i:04d}') for i in range(50)]

@@ -40,6 +40,7 @@ from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import RecorderError, SequenceError
 from vslam_weather_ros.frames import base_to_optical, Pose
 from vslam_weather_ros.topics import FRAME_IDS, TOPIC_TYPES, TOPICS
+import yaml
 
 NS_PER_S = 1_000_000_000
 IMAGE = 'sensor_msgs/msg/Image'
@@ -321,6 +322,165 @@ class BagWriter:
         return sum(self.counts.values())
 
 
+class SplitBagWriter:
+    """A rosbag2 directory split into several ``.mcap`` files, like ``ros2 bag record -b/-d``.
+
+    Part *k* is written as ``<bag>/<name>_<k>/<name>_<k>.mcap`` by a :class:`BagWriter`; when it
+    passes ``max_bytes`` or spans ``max_duration_s`` of log time it is closed and its file moved
+    to ``<bag>/<name>_<k>.mcap``.  :meth:`close` writes one ``metadata.yaml`` listing every file
+    (rosbags and ``ros2 bag`` read multi-file bags).  After a crash the finished parts are
+    complete files and the open part is readable up to its last chunk.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, options: BagOptions = BagOptions(),
+                 custom_data: Mapping[str, str] | None = None, max_bytes: int = 0,
+                 max_duration_s: float = 0.0) -> None:
+        if max_bytes < 0 or max_duration_s < 0:
+            raise RecorderError(f'bag split limits must be >= 0 (got {max_bytes} bytes, '
+                                f'{max_duration_s} s)')
+        self.path = Path(path)
+        self.options = options
+        self._custom = dict(custom_data or {})
+        self._max_bytes = int(max_bytes)
+        self._max_ns = int(max_duration_s * NS_PER_S)
+        self._topics: dict[str, tuple[str, Sequence[QosSpec] | QosSpec]] = {}
+        self._part: BagWriter | None = None
+        self._part_start_ns: int | None = None
+        self._parts: list[dict[str, Any]] = []
+        self.counts: dict[str, int] = {}
+
+    def open(self) -> SplitBagWriter:
+        if self.path.exists() or self.path.is_symlink():
+            raise RecorderError(f'{self.path} exists already; not overwriting it')
+        if not self.path.parent.is_dir():
+            raise RecorderError(f'cannot write bag {self.path}: {self.path.parent} is not a '
+                                f'directory')
+        try:
+            self.path.mkdir()
+        except OSError as err:
+            raise RecorderError(f'cannot create bag {self.path}: {err.strerror}') from err
+        self._open_part()
+        return self
+
+    def __enter__(self) -> SplitBagWriter:
+        return self.open()
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def _open_part(self) -> None:
+        name = f'{self.path.name}_{len(self._parts)}'
+        self._part = BagWriter(self.path / name, options=self.options).open()
+        self._part_start_ns = None
+        for topic, (msgtype, qos) in self._topics.items():
+            self._part.add_topic(topic, msgtype, qos)
+
+    def _close_part(self) -> None:
+        part, self._part = self._part, None
+        if part is None:
+            return
+        part.close()
+        info = yaml.safe_load((part.path / 'metadata.yaml').read_text())
+        info = info['rosbag2_bagfile_information']
+        src = part.path / f'{part.path.name}.mcap'
+        os.replace(src, self.path / src.name)
+        (part.path / 'metadata.yaml').unlink()
+        part.path.rmdir()
+        self._parts.append(info)
+
+    def add_topic(self, topic: str, msgtype: str,
+                  qos: Sequence[QosSpec] | QosSpec = ()) -> None:
+        if self._part is None:
+            raise RecorderError(f'bag {self.path} is not open')
+        self._part.add_topic(topic, msgtype, qos)
+        self._topics[topic] = (msgtype, qos)
+        self.counts[topic] = 0
+
+    def has_topic(self, topic: str) -> bool:
+        return topic in self._topics
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        self._custom[key] = value
+
+    def write(self, topic: str, log_time_ns: int, data: bytes | memoryview) -> None:
+        part = self._part
+        if part is None:
+            raise RecorderError(f'bag {self.path} is not open')
+        if self._part_start_ns is None:
+            self._part_start_ns = int(log_time_ns)
+        elif self._due(part, int(log_time_ns)):
+            self._close_part()
+            self._open_part()
+            part = self._part
+            assert part is not None
+            self._part_start_ns = int(log_time_ns)
+        part.write(topic, log_time_ns, data)
+        self.counts[topic] += 1
+
+    def _due(self, part: BagWriter, log_time_ns: int) -> bool:
+        assert part._writer is not None and self._part_start_ns is not None
+        storage = part._writer.storage
+        size = storage.bio.tell() + storage.chunk.bio.tell()  # on disk + pending chunk
+        return bool((self._max_bytes and size >= self._max_bytes) or
+                    (self._max_ns and log_time_ns - self._part_start_ns >= self._max_ns))
+
+    def flush_if_due(self) -> None:
+        if self._part is not None:
+            self._part.flush_if_due()
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())
+
+    def close(self) -> None:
+        """Close the open part and write the merged ``metadata.yaml``."""
+        if self._part is None:
+            return
+        self._close_part()
+        self._write_metadata()
+
+    def abort(self) -> None:
+        part, self._part = self._part, None
+        if part is not None:
+            part.abort()
+
+    def _write_metadata(self) -> None:
+        first = self._parts[0]
+        files = [f for info in self._parts for f in info['files']]
+        starts = [f['starting_time']['nanoseconds_since_epoch'] for f in files
+                  if f['message_count']]
+        ends = [f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
+                for f in files if f['message_count']]
+        topics: dict[str, dict[str, Any]] = {}
+        for info in self._parts:
+            for entry in info['topics_with_message_count']:
+                name = entry['topic_metadata']['name']
+                if name in topics:
+                    topics[name]['message_count'] += entry['message_count']
+                else:
+                    topics[name] = {'topic_metadata': entry['topic_metadata'],
+                                    'message_count': entry['message_count']}
+        start = min(starts) if starts else first['starting_time']['nanoseconds_since_epoch']
+        merged = dict(first)
+        merged.update({
+            'relative_file_paths': [f['path'] for f in files],
+            'files': files,
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'duration': {'nanoseconds': (max(ends) - start) if ends else 0},
+            'message_count': sum(f['message_count'] for f in files),
+            'topics_with_message_count': list(topics.values()),
+            'custom_data': self._custom or None,
+        })
+        tmp = self.path / 'metadata.yaml.tmp'
+        tmp.write_text(yaml.safe_dump({'rosbag2_bagfile_information': merged},
+                                      default_flow_style=False))
+        os.replace(tmp, self.path / 'metadata.yaml')
+
+
 # --------------------------------------------------------------------------------------- reader
 
 @dataclass(frozen=True)
@@ -449,7 +609,6 @@ def is_bag(path: str | os.PathLike[str]) -> bool:
 def _mcap_custom_data(path: Path) -> dict[str, str]:
     """rosbag2 writes its metadata.yaml content into an MCAP metadata record too."""
     from mcap.reader import make_reader
-    import yaml
 
     try:
         with open(path, 'rb') as stream:

@@ -60,6 +60,7 @@ class RecorderParams:
         discovery_timeout: seconds to wait for a publisher to learn an undeclared type.
         duration: stop after this many seconds (0 = until SIGINT/SIGTERM).
         sequence_id: written into sequence.yaml / the bag's custom data.
+        split_mib, split_duration: new .mcap file past this many MiB / seconds (0 = never).
     """
 
     out: str = ''
@@ -75,6 +76,8 @@ class RecorderParams:
     discovery_timeout: float = 5.0
     duration: float = 0.0
     sequence_id: str = ''
+    split_mib: int = 0
+    split_duration: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.out:
@@ -87,7 +90,9 @@ class RecorderParams:
         for name in ('depth', 'chunk_kib', 'workers'):
             if getattr(self, name) < 1:
                 raise ParameterError(f'parameter {name}: {getattr(self, name)} must be >= 1')
-        for name in ('flush_interval', 'discovery_timeout', 'duration'):
+        if self.split_mib < 0:
+            raise ParameterError(f'parameter split_mib: {self.split_mib} must be >= 0')
+        for name in ('flush_interval', 'discovery_timeout', 'duration', 'split_duration'):
             if getattr(self, name) < 0:
                 raise ParameterError(f'parameter {name}: {getattr(self, name)} must be >= 0')
 
@@ -113,7 +118,8 @@ class RecorderParams:
             out=Path(self.out).expanduser(), fmt=self.format,
             bag=BagOptions(compression=self.compression, chunk_size_bytes=self.chunk_kib * 1024,
                            flush_interval_s=self.flush_interval),
-            png_level=self.png_level, workers=self.workers, sequence_id=self.sequence_id)
+            png_level=self.png_level, workers=self.workers, sequence_id=self.sequence_id,
+            split_bytes=self.split_mib * 2**20, split_duration_s=self.split_duration)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -134,6 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--discovery-timeout', type=float, metavar='S')
     p.add_argument('--duration', type=float, metavar='S', help='stop after S seconds')
     p.add_argument('--sequence-id')
+    p.add_argument('--split-mib', type=int, metavar='MIB', help='new .mcap file every MIB')
+    p.add_argument('--split-duration', type=float, metavar='S', help='new .mcap file every S')
     return p
 
 

@@ -42,6 +42,8 @@ class RecorderConfig:
         png_level, workers: native PNG zlib level and encoder workers.
         topics: which names carry the stereo images, infos and odometry (for native).
         sequence_id: written into ``sequence.yaml`` and the bag's custom data.
+        split_bytes, split_duration_s: start a new ``.mcap`` file of the bag past this size /
+            log-time span (0 = never; see :class:`~vslam_weather_ros.formats.bag.SplitBagWriter`).
     """
 
     out: Path
@@ -51,6 +53,8 @@ class RecorderConfig:
     workers: int = 2
     topics: Topics = TOPICS
     sequence_id: str = ''
+    split_bytes: int = 0
+    split_duration_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.fmt not in FORMATS:
@@ -83,7 +87,7 @@ class Recorder:
         self.config = config
         self.stats = RecordingStats()
         self._assembler = StereoAssembler(self.stats)
-        self._bag: bagfmt.BagWriter | None = None
+        self._bag: bagfmt.BagWriter | bagfmt.SplitBagWriter | None = None
         self._native: SequenceWriter | None = None
         self._infos: dict[str, Any] = {}
         self._types: dict[str, str] = {}
@@ -101,8 +105,13 @@ class Recorder:
         if config.bag_path is not None:
             custom = {'vslam_weather_ros.sequence_id': config.sequence_id} \
                 if config.sequence_id else None
-            self._bag = bagfmt.BagWriter(config.bag_path, options=config.bag,
-                                         custom_data=custom).open()
+            if config.split_bytes or config.split_duration_s:
+                self._bag = bagfmt.SplitBagWriter(
+                    config.bag_path, options=config.bag, custom_data=custom,
+                    max_bytes=config.split_bytes, max_duration_s=config.split_duration_s).open()
+            else:
+                self._bag = bagfmt.BagWriter(config.bag_path, options=config.bag,
+                                             custom_data=custom).open()
 
     # ------------------------------------------------------------------ topics and messages
     def add_topic(self, topic: str, msgtype: str,

@@ -219,3 +219,37 @@ def test_split_bag_is_one_rosbag2_with_several_files(tmp_path: Path) -> None:
                for m in reader.messages()]
         assert reader.custom_data == {'k': 'v'}
     assert got == [(1000 + i, f'{i:04d}') for i in range(50)]
+
+
+def test_bag_frame_source_serves_recorded_bytes(exported: tuple[Path, Path],
+                                                tmp_path: Path) -> None:
+    from vslam_weather_ros.paths import locate
+    from vslam_weather_ros.playback.source import open_source as open_playback
+
+    seq_path, bag = exported
+    located = locate('urban_default', bag.parent)  # native folder wins over <id>_bag
+    assert located is not None and located.kind == 'native'
+    only_bag = tmp_path / 'root'
+    only_bag.mkdir()
+    export(open_source(seq_path), 'mcap', only_bag / 'urban_default_bag',
+           qos_reliability='best_effort')
+    located = locate('urban_default', only_bag)
+    assert located is not None and located.kind == 'bag'
+    for path in (located.path, located.path / 'urban_default_bag.mcap'):
+        source = open_playback(path, located.kind)
+        try:
+            assert list(source.stamps_ns) == [r.stamp_ns for r in open_sequence(seq_path).records]
+            topics = {ch.topic: ch for ch in source.channels}
+            assert TOPICS.clock not in topics  # the player publishes its own with --clock
+            assert topics[TOPICS.left_image].reliability == 'best_effort'  # recorded QoS
+            assert (source.rig.width, source.rig.height) == (160, 120)
+            with bagfmt.open_bag(path) as reader:
+                want = [m.data for m in reader.messages([TOPICS.right_image])]
+            right = source.channels.index(topics[TOPICS.right_image])
+            got = [data for i in range(len(source.stamps_ns))
+                   for ch, data in source.load(i).items if ch == right]
+            assert got == want
+            frame0 = source.load(0)
+            assert len(frame0.items) == len(source.channels)  # every topic once per frame
+        finally:
+            source.close()

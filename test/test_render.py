@@ -248,3 +248,33 @@ def test_offscreen_buffer_grows_when_too_small() -> None:
     with StereoRenderer(model, rig) as renderer:
         out = renderer.render(_place_rig(model, [0.0, 0.0, 0.0]))
     assert out.left_rgb.shape == (600, 800, 3)
+
+
+def test_sky_painter_follows_elevation_under_roll_and_pitch() -> None:
+    """The numpy sky equals the colour table at each pixel's exact elevation (any attitude)."""
+    from vslam_weather_ros.frames import quat_to_matrix
+    from vslam_weather_ros.sim.render import SkyPainter
+
+    painter = SkyPainter(RIG, (0.2, 0.4, 0.9), (0.9, 0.9, 0.85))
+    rgb = np.zeros((RIG.height, RIG.width, 3), np.uint8)
+    mask = np.ones((RIG.height, RIG.width), bool)
+    mask[:, :10] = False
+    rng = np.random.default_rng(4)
+    for roll, pitch in ((0.0, 0.0), (0.4, -0.3), (-0.7, 0.5)):
+        q_roll = np.array([np.cos(roll / 2), np.sin(roll / 2), 0.0, 0.0])
+        body = quat_to_matrix(yaw_pitch_quat(0.2, pitch)) @ quat_to_matrix(q_roll)
+        from vslam_weather_ros.sim.render import R_FLU_MJCAM
+        cam_xmat = body @ R_FLU_MJCAM
+        rgb[:] = 0
+        painter.paint(rgb, mask, cam_xmat)
+        assert (rgb[:, :10] == 0).all()
+        for v, u in zip(rng.integers(0, RIG.height, 200), rng.integers(10, RIG.width, 200)):
+            ray_mj = np.array([(u + 0.5 - RIG.cx) / RIG.fx, -(v + 0.5 - RIG.cy) / RIG.fy, -1.0])
+            sine = (cam_xmat @ ray_mj)[2] / np.linalg.norm(ray_mj)
+            expected = painter.lut[int(np.clip((sine + 1) * 127.5, 0, 255))].astype(int)
+            # Bilinear on an 8 px grid: a few levels off where the gradient is steepest.
+            assert np.abs(rgb[v, u].astype(int) - expected).max() <= 8, (roll, pitch, u, v)
+    # Up is bluer than the horizon.
+    level = np.zeros_like(rgb)
+    painter.paint(level, np.ones_like(mask), quat_to_matrix(yaw_pitch_quat(0.0)) @ R_FLU_MJCAM)
+    assert level[0, 160, 2] > level[119, 160, 2] and level[0, 160, 0] < level[119, 160, 0]

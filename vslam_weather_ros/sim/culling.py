@@ -94,6 +94,7 @@ class FrustumCuller:
         self._far = far_m
         self._min_px = min_px
         self._lod = lod
+        self.front_to_back = True
 
     def cull(self, cam_pos: np.ndarray, cam_xmat: np.ndarray) -> int:
         """Compact the scene to the visible geoms; returns how many were dropped.
@@ -125,10 +126,13 @@ class FrustumCuller:
             objid = np.where(is_model, g['objid'], 0)
             lo, hi = self._lod[0][objid], self._lod[1][objid]
             keep &= ~is_model | ((dist >= lo) & (dist < hi))
-        kept = int(np.count_nonzero(keep))
-        if kept == n:
-            return 0
         idx = np.flatnonzero(keep)
+        kept = idx.size
+        if self.front_to_back:
+            # Near geoms first, unbounded ones (ground plane) last: the rasteriser's early
+            # depth test then skips shading most of the overdrawn pixels.
+            key = np.where(rb[idx] > 0.0, dist[idx] - rb[idx], np.inf)
+            idx = idx[np.argsort(key, kind='stable')]
         self._raw[:kept] = self._raw[idx]
         self._scene.ngeom = kept
         return n - kept

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import math
 from typing import Protocol, Sequence
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -97,6 +98,64 @@ def depth_constants(model: mujoco.MjModel) -> tuple[np.float32, np.float32, floa
     c = -(far + near) / (far - near)
     d = -(np.float32(2) * far * near) / (far - near)
     return np.float32(-0.5 * c - 0.5), np.float32(-0.5 * d), float(far)
+
+
+#: Model numeric holding the sky gradient (zenith RGB, horizon RGB in 0..1).  When present the
+#: renderer paints the sky in numpy instead of drawing MuJoCo's skybox cube, which on a CPU
+#: rasteriser costs about as much as all the suburb's geometry (a full-screen textured pass).
+SKY_NUMERIC = 'sky_gradient_rgb'
+
+
+class SkyPainter:
+    """Gradient sky from each pixel's elevation angle, written where depth is the far plane.
+
+    The elevation sine of pixel (u, v) is linear in the camera rotation: with the optical ray
+    r = ((u - cx) / fx, (v - cy) / fy, 1), sin(elevation) = (R r)_z / |r|.  It is smooth, so
+    it is evaluated on a grid 8x coarser, looked up in a 256-entry colour table and resized by
+    OpenCV (bilinear); ``cv2.copyTo`` writes it under the sky mask (~1 ms per 800x600 image).
+    """
+
+    STEP = 8
+
+    def __init__(self, rig: StereoRig, zenith_rgb: Sequence[float],
+                 horizon_rgb: Sequence[float]) -> None:
+        self._size = (rig.width, rig.height)
+        cols = np.arange(0, rig.width + self.STEP, self.STEP, dtype=np.float32)
+        rows = np.arange(0, rig.height + self.STEP, self.STEP, dtype=np.float32)
+        self._u = ((cols + 0.5) - rig.cx) / rig.fx
+        self._v = ((rows + 0.5) - rig.cy) / rig.fy
+        self._inv_norm = 1.0 / np.sqrt(1.0 + self._u[None, :] ** 2 + self._v[:, None] ** 2)
+        t = np.clip(np.linspace(-1.0, 1.0, 256), 0.0, 1.0) ** 0.55
+        zen = np.asarray(zenith_rgb, np.float32)
+        hor = np.asarray(horizon_rgb, np.float32)
+        lut = hor[None, :] * (1.0 - t[:, None]) + zen[None, :] * t[:, None]
+        self.lut = np.clip(np.rint(lut * 255.0), 0, 255).astype(np.uint8)
+        # Full-size image covering exactly the coarse grid's extent, then cropped.
+        self._full = np.empty((rows.size * self.STEP, cols.size * self.STEP, 3), np.uint8)
+
+    def paint(self, rgb: np.ndarray, sky_mask: np.ndarray, cam_xmat: np.ndarray) -> None:
+        """Fill ``rgb`` where ``sky_mask``; ``cam_xmat`` is MuJoCo's camera rotation (3x3)."""
+        # Optical ray (u, v, 1) is (u, -v, -1) in MuJoCo camera axes (x right, y up, -z fwd).
+        rz = np.asarray(cam_xmat, float).reshape(3, 3)[2]
+        sine = ((rz[0] * self._u)[None, :] - (rz[1] * self._v + rz[2])[:, None]) * self._inv_norm
+        index = np.clip(((sine + 1.0) * 127.5).astype(np.intp), 0, 255)
+        coarse = self.lut[index]
+        h, w = coarse.shape[:2]
+        # Sample k of the coarse grid sits at pixel k * STEP: align centres when resizing.
+        cv2.resize(coarse, (w * self.STEP, h * self.STEP), dst=self._full,
+                   interpolation=cv2.INTER_LINEAR)
+        shift = self.STEP // 2
+        view = self._full[shift:shift + self._size[1], shift:shift + self._size[0]]
+        cv2.copyTo(view, sky_mask.view(np.uint8), rgb)
+
+
+def sky_gradient(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray] | None:
+    """(zenith, horizon) RGB from the model's :data:`SKY_NUMERIC`, or None."""
+    nid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, SKY_NUMERIC)
+    if nid < 0 or model.numeric_size[nid] != 6:
+        return None
+    values = model.numeric_data[model.numeric_adr[nid]:model.numeric_adr[nid] + 6]
+    return np.array(values[:3]), np.array(values[3:])
 
 
 class StereoRenderer:
@@ -186,6 +245,10 @@ class StereoRenderer:
         self._raw_depth = np.zeros((self.height, self.width), np.float32)
         self._sky_mask = np.zeros((self.height, self.width), bool)
         self.culled_last = [0, 0]
+        gradient = sky_gradient(model)
+        self._sky = SkyPainter(rig, *gradient) if gradient is not None else None
+        if self._sky is not None:
+            self._scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
 
     @property
     def scene(self) -> mujoco.MjvScene:
@@ -227,6 +290,8 @@ class StereoRenderer:
         np.divide(self._D, depth, out=depth)
         np.greater(depth, self.sky_depth_m, out=self._sky_mask)
         depth[self._sky_mask] = np.inf
+        if self._sky is not None:
+            self._sky.paint(rgb, self._sky_mask, data.cam_xmat[cid])
         for hook in self.image_hooks:
             hook.apply(rgb, depth, name)
 

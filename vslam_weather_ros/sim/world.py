@@ -141,9 +141,12 @@ def apply_visual_settings(spec: mujoco.MjSpec, extent_m: float, *,
     vis.map.znear = ZNEAR_M / extent_m
     vis.map.zfar = ZFAR_M / extent_m
     vis.map.haze = 0.0
+    # The skybox stays in the model (other viewers show it); StereoRenderer paints the same
+    # gradient in numpy from the numeric instead of drawing the cube (render.SKY_NUMERIC).
     spec.add_texture(name='sky', type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
                      builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=512, height=512,
                      rgb1=list(sky_top), rgb2=list(sky_horizon))
+    spec.add_numeric(name='sky_gradient_rgb', data=list(sky_top) + list(sky_horizon), size=6)
     if sun:
         light = spec.worldbody.add_light(name='sun', type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
                                          castshadow=False)

@@ -125,3 +125,25 @@ def play_when_subscribed(args: list, env: dict, node: 'object', topics: 'object'
             proc.communicate(timeout=10)
     assert proc.returncode == 0, err
     return out + err
+
+
+def running(name: str, args: list, env: dict) -> 'object':
+    """Context manager: the installed executable ``name`` as a subprocess (text pipes).
+
+    Killed (by its own pid) and reaped on exit if still running, so a failing test never leaves
+    a node behind.  ``proc.communicate()`` inside the block collects the output.
+    """
+    import contextlib
+    import subprocess
+
+    @contextlib.contextmanager
+    def _run():  # noqa: ANN202
+        proc = subprocess.Popen([str(installed_executable(name)), *args], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            yield proc
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.communicate(timeout=10)
+    return _run()

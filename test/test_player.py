@@ -15,7 +15,7 @@ from pathlib import Path
 import re
 import signal
 import subprocess
-from test.helpers import installed_executable, make_native_sequence, textured_image
+from test.helpers import installed_executable, make_native_sequence, running, textured_image
 import threading
 import time
 from typing import Any, Callable, Iterator
@@ -119,16 +119,8 @@ def probe(topics: dict[str, type] = STREAMS, **kw: Any) -> Iterator[Probe]:
         p.close()
 
 
-@contextmanager
-def player(args: list[str], env: dict[str, str]) -> Iterator[subprocess.Popen]:
-    proc = subprocess.Popen([str(installed_executable('player')), *args], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.communicate(timeout=10)
+def player(args: list[str], env: dict[str, str]) -> Any:
+    return running('player', args, env)
 
 
 def finish(proc: subprocess.Popen, timeout: float = 30.0) -> tuple[int, str, str]:

@@ -10,7 +10,7 @@ import pytest
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import Pose
 from vslam_weather_ros.sim.route import coordinate_value, route_for, RouteController, ROUTES
-from vslam_weather_ros.sim.simulator import drive_route, RouteResult, SimConfig
+from vslam_weather_ros.sim.simulator import drive_route, route_legs_ned, RouteResult, SimConfig
 
 #: How far a coordinate can move past its target within one 2 ms physics step (8 m/s car).
 X_Y_STEP_TOL_M = 0.05
@@ -169,3 +169,37 @@ def test_loop_restarts_the_route_with_the_same_poses_and_later_stamps() -> None:
     moving = max(first, key=lambda f: f.speed_mps)
     assert moving.linear_base_mps[0] == pytest.approx(moving.speed_mps, rel=0.02)  # forward
     assert abs(moving.linear_base_mps[1]) < 0.05
+
+
+def _distance_to_polyline(points: np.ndarray, legs) -> np.ndarray:  # noqa: ANN001
+    best = np.full(len(points), np.inf)
+    for a, b in legs:
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        t = np.clip((points - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - (a + t[:, None] * (b - a)), axis=1))
+    return best
+
+
+def test_route_legs_follow_the_drive(flat_drives: dict[str, RouteResult]) -> None:
+    result = flat_drives['urban']
+    legs = route_legs_ned(result)
+    assert len(legs) == 5 and legs[0][0] == (-12.0, 0.0)
+    straight = np.isin(result.route_steps, [0, 2, 4, 6, 8])
+    assert _distance_to_polyline(result.positions_ned[straight, :2], legs).max() < 4.0
+
+
+@pytest.mark.parametrize('world', ['urban', 'terrain'])
+def test_the_worlds_roads_and_corridors_lie_under_the_driven_route(world: str) -> None:
+    """The car must drive on the urban roads (and the terrain's cleared corridor), not beside.
+
+    Tolerance 3 m: the road is 10 m wide, so a car within 3 m of the centre line stays on it.
+    """
+    from vslam_weather_ros.sim import world as worlds
+
+    result = drive_route(SimConfig(world))
+    legs = worlds.URBAN_LEGS_NED if world == 'urban' else worlds.TERRAIN_LEGS_NED
+    straight = np.isin(result.route_steps, [0, 2, 4, 6, 8])
+    off = _distance_to_polyline(result.positions_ned[straight, :2], legs)
+    assert off.max() < 3.0, (
+        f'{world}: the car drives up to {off.max():.1f} m off the laid-out centre lines; '
+        f'the driven legs are {route_legs_ned(result)}')

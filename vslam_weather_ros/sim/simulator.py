@@ -314,6 +314,8 @@ class RouteResult:
     quats_wxyz: np.ndarray
     events: tuple[StepEvent, ...]
     finished: bool
+    #: Route step (0-based) each frame was captured in.
+    route_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def frame_count(self) -> int:
@@ -336,10 +338,53 @@ class RouteResult:
 def drive_route(config: SimConfig, **kwargs: Any) -> RouteResult:
     """Run the route without rendering; returns poses at the capture instants."""
     sim = Simulator(replace(config, render=False), **kwargs)
-    stamps, pos, quat = [], [], []
+    stamps, pos, quat, steps = [], [], [], []
     for frame in sim:
         stamps.append(frame.stamp_ns)
         pos.append(frame.T_ned_body.position)
         quat.append(frame.T_ned_body.quat_wxyz)
+        steps.append(frame.route_step)
     return RouteResult(config.world, np.array(stamps, dtype=np.int64), np.array(pos),
-                       np.array(quat), tuple(sim.events), sim.controller.finished)
+                       np.array(quat), tuple(sim.events), sim.controller.finished,
+                       np.array(steps, dtype=np.int64))
+
+
+Leg = tuple[tuple[float, float], tuple[float, float]]
+
+
+def route_legs_ned(result: RouteResult, *, settle_s: float = 2.0,
+                   extend_m: float = 12.0) -> tuple[Leg, ...]:
+    """The straight legs the car actually drives, as a polyline of NED (x, y) segments.
+
+    For laying a world out around the route (roads, corridors): each forward step's positions,
+    after ``settle_s`` of the step (the end of the previous turn), get a least-squares line;
+    consecutive lines meet at the corners. The first segment starts ``extend_m`` behind the
+    start, the last ends ``extend_m`` past the stop. Same shape as ``world.URBAN_LEGS_NED``.
+    """
+    lines = []
+    for step in sorted({int(s) for s in result.route_steps}):
+        if result.route_steps.size == 0 or step % 2:
+            continue  # turns are odd (0-based) steps; the handbrake step is 9
+        rows = np.flatnonzero(result.route_steps == step)
+        period_ns = int(result.stamps_ns[1] - result.stamps_ns[0])
+        skip = int(settle_s * 1e9 / period_ns) if step else 0
+        pts = result.positions_ned[rows[skip:] if len(rows) > skip + 2 else rows, :2]
+        if len(pts) < 2:
+            continue
+        centre = pts.mean(axis=0)
+        direction = np.linalg.svd(pts - centre)[2][0]
+        if direction @ (pts[-1] - pts[0]) < 0:
+            direction = -direction
+        lines.append((centre, direction))
+    if len(lines) < 2:
+        raise SceneError('route_legs_ned needs a drive with at least two straight legs')
+    corners = [lines[0][0] + lines[0][1] * (
+        (np.array([0.0, 0.0]) - lines[0][0]) @ lines[0][1] - extend_m)]
+    for (c1, d1), (c2, d2) in zip(lines, lines[1:]):
+        t = np.linalg.solve(np.column_stack([d1, -d2]), c2 - c1)
+        corners.append(c1 + t[0] * d1)
+    last_c, last_d = lines[-1]
+    corners.append(last_c + last_d * ((result.positions_ned[-1, :2] - last_c) @ last_d
+                                      + extend_m))
+    pts = [(round(float(p[0]), 2), round(float(p[1]), 2)) for p in corners]
+    return tuple(zip(pts[:-1], pts[1:]))

@@ -15,8 +15,8 @@ from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import R_FLU_OPTICAL
 from vslam_weather_ros.sim import textures as tx
-from vslam_weather_ros.sim.render import (StereoFrameBuffers, StereoRenderer,
-                                          add_stereo_cameras, yaw_pitch_quat)
+from vslam_weather_ros.sim.render import (add_stereo_cameras, StereoFrameBuffers,
+                                          StereoRenderer, yaw_pitch_quat)
 from vslam_weather_ros.sim.world import apply_visual_settings
 
 RIG = StereoRig.paper(320, 240)
@@ -125,8 +125,8 @@ def test_marker_projects_to_pinhole_pixel_in_both_cameras() -> None:
         tx_m = 0.0 if camera == 'left' else -RIG.baseline_m
         u_exp = RIG.fx * (p_left[0] + tx_m) / p_left[2] + RIG.cx
         v_exp = RIG.fy * p_left[1] / p_left[2] + RIG.cy
-        assert abs(u_obs - u_exp) < 1.0 and abs(v_obs - v_exp) < 1.0, (camera, u_obs, v_obs,
-                                                                         u_exp, v_exp)
+        assert abs(u_obs - u_exp) < 1.0 and abs(v_obs - v_exp) < 1.0, (
+            camera, u_obs, v_obs, u_exp, v_exp)
 
 
 def _stereo_scene(spec: mujoco.MjSpec) -> None:

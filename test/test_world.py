@@ -12,8 +12,8 @@ import pytest
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import world as world_mod
-from vslam_weather_ros.sim.render import StereoRenderer, add_stereo_cameras, yaw_pitch_quat
-from vslam_weather_ros.sim.world import WORLDS, build_world, route_poses_flu
+from vslam_weather_ros.sim.render import add_stereo_cameras, StereoRenderer, yaw_pitch_quat
+from vslam_weather_ros.sim.world import build_world, route_poses_flu, WORLDS
 from vslam_weather_ros.weather import WeatherParams
 
 

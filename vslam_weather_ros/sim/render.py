@@ -208,7 +208,9 @@ class StereoRenderer:
         if model.vis.global_.offheight < self.height:
             model.vis.global_.offheight = self.height
         self._C, self._D, far = depth_constants(model)
-        self.sky_depth_m = float(sky_depth_m if sky_depth_m is not None else SKY_FRACTION_OF_FAR * far)
+        if sky_depth_m is None:
+            sky_depth_m = SKY_FRACTION_OF_FAR * far
+        self.sky_depth_m = float(sky_depth_m)
         self._gl = None
         self._ctx = None
         try:

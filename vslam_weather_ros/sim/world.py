@@ -24,7 +24,7 @@ import numpy as np
 
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import textures as tx
-from vslam_weather_ros.sim.culling import LOD_SWITCH_NUMERIC, lod_name
+from vslam_weather_ros.sim.culling import lod_name, LOD_SWITCH_NUMERIC
 from vslam_weather_ros.weather import WeatherParams
 
 WORLDS: tuple[str, ...] = ('urban', 'terrain')
@@ -252,10 +252,7 @@ class _Builder:
     def geom(self, kind: str, size: Iterable[float], pos: Iterable[float], *, material: str = '',
              rgba=None, quat=None, collide: bool = False, **extra) -> mujoco.MjsGeom:
         self._count += 1
-        gtype = {'box': mujoco.mjtGeom.mjGEOM_BOX, 'cylinder': mujoco.mjtGeom.mjGEOM_CYLINDER,
-                 'sphere': mujoco.mjtGeom.mjGEOM_SPHERE, 'ellipsoid': mujoco.mjtGeom.mjGEOM_ELLIPSOID,
-                 'capsule': mujoco.mjtGeom.mjGEOM_CAPSULE, 'plane': mujoco.mjtGeom.mjGEOM_PLANE,
-                 'hfield': mujoco.mjtGeom.mjGEOM_HFIELD, 'mesh': mujoco.mjtGeom.mjGEOM_MESH}[kind]
+        gtype = getattr(mujoco.mjtGeom, f'mjGEOM_{kind.upper()}')
         g = self.body.add_geom(type=gtype, size=list(size), pos=list(pos), **extra)
         if material:
             g.material = material
@@ -347,9 +344,7 @@ class _UrbanBuilder(_Builder):
         rng = self.rng('materials')
         self.material('grass', self.texture('grass', tx.grass(rng, 512)), texrepeat=(0.25, 0.25),
                       texuniform=True)
-        road_props = _road_material(self.weather)
-        self.material('road', self.texture('road', _road_texture(rng, self.weather)),
-                      texrepeat=(1.0, 1.0), **road_props)
+        self.texture('road', _road_texture(rng, self.weather))
         self.material('sidewalk', self.texture('sidewalk', tx.concrete(rng, 256)),
                       texrepeat=(0.4, 0.4), texuniform=True)
         for i, wall in enumerate(self.WALLS):
@@ -379,27 +374,21 @@ class _UrbanBuilder(_Builder):
         """Road boxes with markings, plus curbed sidewalks trimmed where roads cross."""
         half = ROAD_WIDTH_M / 2.0
         road_rects = []
+        props = _road_material(self.weather)
         for i, (a, b) in enumerate(self.legs):
             centre = (a + b) / 2.0
             horizontal = abs(b[0] - a[0]) > abs(b[1] - a[1])
             length = float(np.abs(b - a).max()) + ROAD_WIDTH_M
             hx, hy = (length / 2.0, half) if horizontal else (half, length / 2.0)
             road_rects.append(_rect(centre[0], centre[1], hx, hy))
-            # Texture rows run along the road: the box's long axis must be its local y.
+            # Texture rows run along the road: the box's long axis must be its local y.  Each
+            # leg has its own material so the 20 m texture repeats a whole number of times.
             yaw = -math.pi / 2.0 if horizontal else 0.0
+            material = self.material(f'road_leg{i}', 'road', texrepeat=(1.0, length / 20.0),
+                                     **props)
             g = self.geom('box', (half, length / 2.0, 0.01), (centre[0], centre[1], 0.01),
-                          material='road', quat=_yaw_quat(yaw))
+                          material=material, quat=_yaw_quat(yaw))
             g.name = f'road{i}'
-            mat = self.spec.material('road')
-            del mat
-            g.material = 'road'
-            self.road_lengths = getattr(self, 'road_lengths', []) + [length]
-        # Each road box gets its own material so the texture repeats every 20 m along it.
-        for i, length in enumerate(self.road_lengths):
-            name = f'road_leg{i}'
-            props = _road_material(self.weather)
-            self.material(name, 'road', texrepeat=(1.0, length / 20.0), **props)
-            self.spec.geom(f'road{i}').material = name
         for r in road_rects:
             self.occupied.add(r)
         # Sidewalks: strips along both sides, minus any overlap with a road.
@@ -522,10 +511,7 @@ class _UrbanBuilder(_Builder):
                     continue
                 self.car(rng, c, math.atan2(tangent[1], tangent[0]))
             elif r < 0.26:  # street light at the kerb
-                c = p + normal * (half + 0.6)
-                if not self.occupied.free(_rect(c[0], c[1], 0.2, 0.2)):
-                    pass
-                self.street_light(c, yaw)
+                self.street_light(p + normal * (half + 0.6), yaw)
             elif r < 0.33:  # road sign
                 c = p + normal * (half + 1.2)
                 self.sign(rng, c, yaw)
@@ -545,13 +531,11 @@ class _UrbanBuilder(_Builder):
         fwd = np.array([math.cos(heading), math.sin(heading)])
         cab = c - fwd * 0.3
         self.geom('box', (1.2, 0.82, 0.35), (cab[0], cab[1], 1.45), material='glass', quat=q)
-        left = np.array([-fwd[1], fwd[0]])
         for s in (-1.35, 1.35):
             w = c + fwd * s
             axle = _quat_mul(q, [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0])
             self.geom('cylinder', (0.36, 0.95, 0), (w[0], w[1], 0.36), material='tire',
                       quat=axle)
-        del left
 
     def street_light(self, c: np.ndarray, yaw: float) -> None:
         self.geom('cylinder', (0.09, 3.5, 0), (c[0], c[1], 3.5), material='metal')
@@ -572,8 +556,8 @@ class _UrbanBuilder(_Builder):
             self.geom('box', (0.02, 0.33, 0.43), (c[0], c[1], 2.6), rgba=(0.05, 0.05, 0.05, 1),
                       quat=_yaw_quat(yaw))
         else:              # warning diamond: yellow
-            diamond = _quat_mul(_yaw_quat(yaw), [math.cos(math.pi / 8), math.sin(math.pi / 8),
-                                                  0.0, 0.0])
+            diamond = _quat_mul(_yaw_quat(yaw),
+                                [math.cos(math.pi / 8), math.sin(math.pi / 8), 0.0, 0.0])
             self.geom('box', (0.03, 0.32, 0.32), (c[0], c[1], 2.6), rgba=(0.9, 0.75, 0.1, 1),
                       quat=diamond)
 
@@ -790,8 +774,9 @@ class _TerrainBuilder(_Builder):
             z = float(self.height_at(np.array([x]), np.array([y]))[0])
             r = rng.uniform(0.4, 2.5) if rng.uniform() < 0.85 else rng.uniform(3.0, 6.0)
             sq = rng.uniform(0.5, 0.9)
-            self.geom('ellipsoid', (r, r * rng.uniform(0.6, 1.0), r * sq), (x, y, z + r * sq * 0.3),
-                      material='rock', quat=_yaw_quat(rng.uniform(0, 6.28)))
+            self.geom('ellipsoid', (r, r * rng.uniform(0.6, 1.0), r * sq),
+                      (x, y, z + r * sq * 0.3), material='rock',
+                      quat=_yaw_quat(rng.uniform(0, 6.28)))
             placed += 1
         trees = 0
         while trees < 24:

@@ -416,6 +416,27 @@ def test_catalog_alias_finds_the_canonical_folder(tmp_path: Path, ros_env: dict)
     assert 'urban_snow: published 2 frames (10 messages)' in done.stdout
 
 
+def test_params_file_and_flag_precedence(tmp_path: Path, ros_env: dict) -> None:
+    """config/player.yaml loads as a ROS params file; -p beats it; a flag beats -p."""
+    seq = make_native_sequence(tmp_path / 'seq', frames=4, width=32, height=24)
+    exe = str(installed_executable('player'))
+    runs = {
+        'params file + -p': [exe, '--ros-args', '--params-file', str(ROOT / 'config' /
+                             'player.yaml'), '-p', f'path:={seq}', '-p', 'rate:=0.0'],
+        # rate 0.01 would take 10 s for these 4 frames; the flag makes it unlimited.
+        'flag beats -p': [exe, '--rate', '0', '--ros-args', '-p', f'path:={seq}', '-p',
+                          'rate:=0.01'],
+    }
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futures = {k: pool.submit(subprocess.run, cmd, env=ros_env, capture_output=True,
+                                  text=True, timeout=60) for k, cmd in runs.items()}
+        done = {k: f.result() for k, f in futures.items()}
+    for name, result in done.items():
+        assert result.returncode == 0, (name, result.stderr)
+        assert 'published 4 frames (20 messages)' in result.stdout, name
+        assert 'at max rate' in result.stderr and 'no paced frames' in result.stdout, name
+
+
 def test_config_yaml_mirrors_player_defaults() -> None:
     from vslam_weather_ros.nodes.player import PlayerConfig
 

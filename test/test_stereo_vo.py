@@ -181,3 +181,41 @@ def test_pose_convention_moving_forward_is_plus_x() -> None:
     assert isinstance(last.T_map_base, Pose)
     assert last.T_map_base.position[0] == pytest.approx(T[-1, 0, 3], abs=0.1)
     assert abs(last.T_map_base.position[2]) < 0.1
+
+
+# ------------------------------------------------------------------------------ node adapter
+
+def test_config_yaml_mirrors_the_defaults() -> None:
+    from dataclasses import fields
+    from pathlib import Path
+
+    import yaml
+
+    from vslam_weather_ros.nodes.stereo_vo import VoNodeConfig
+
+    path = Path(__file__).resolve().parents[1] / 'config' / 'stereo_vo.yaml'
+    params = yaml.safe_load(path.read_text())['stereo_vo']['ros__parameters']
+    defaults = {f.name: f.default for cls in (VoNodeConfig, StereoVoConfig) for f in fields(cls)}
+    assert params == defaults
+
+
+def test_node_bad_parameters_are_one_line_exit_1(tmp_path, ros_env) -> None:
+    import subprocess
+
+    from test.helpers import installed_executable
+
+    exe = str(installed_executable('stereo_vo'))
+    existing = tmp_path / 'taken.txt'
+    existing.write_text('# not ours\n')
+    for args, message in (
+            (['--ros-args', '-p', 'max_features:=3'], 'max_features=3'),
+            (['--ros-args', '-p', 'qos:=sometimes'], 'sometimes'),
+            (['--tum', str(existing)], 'refusing to overwrite')):
+        res = subprocess.run([exe, *args], capture_output=True, text=True, env=ros_env,
+                             timeout=60)
+        assert res.returncode == 1, (args, res.stderr)
+        assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert existing.read_text() == '# not ours\n'
+    res = subprocess.run([exe, '--depth', 'many'], capture_output=True, text=True, env=ros_env,
+                         timeout=60)
+    assert res.returncode == 2 and '--depth' in res.stderr

@@ -1,0 +1,66 @@
+"""Replay a sequence: ``ros2 launch vslam_weather_ros play.launch.py seq:=urban_fog_50``.
+
+Starts the ``player`` with ``config/player.yaml`` and the arguments below on top.  Topic remaps
+let a consumer that expects other names (``/camera/left/image_raw``...) use the stream as is.
+``use_sim_time:=true`` also makes the player publish ``/clock`` (the recorded stamps), so nodes
+launched beside it with ``use_sim_time`` run on dataset time.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+PACKAGE = 'vslam_weather_ros'
+
+ARGUMENTS = [
+    ('seq', 'urban_default', 'sequence id under the data root (ignored when path is set)'),
+    ('path', '', 'play this sequence folder or bag instead of seq'),
+    ('data_root', '', "data root ('' = $VSLAM_WEATHER_DATA, else the XDG data dir)"),
+    ('rate', '1.0', 'speed factor on the recorded schedule (0 = as fast as possible)'),
+    ('loop', 'false', 'replay forever'),
+    ('use_sim_time', 'false', 'publish /clock from the recorded stamps and use it'),
+    ('qos', 'reliable', 'reliable | best_effort for images, camera_info, odometry'),
+    ('wait_for_subscribers', '0', 'hold the first frame until the topics have N subscribers'),
+    ('left_image', '/stereo/left/image_raw', 'topic name for the left images'),
+    ('right_image', '/stereo/right/image_raw', 'topic name for the right images'),
+    ('left_info', '/stereo/left/camera_info', 'topic name for the left CameraInfo'),
+    ('right_info', '/stereo/right/camera_info', 'topic name for the right CameraInfo'),
+    ('odom', '/ground_truth/odom', 'topic name for the ground-truth odometry'),
+]
+
+
+def generate_launch_description() -> LaunchDescription:
+    share = get_package_share_directory(PACKAGE)
+    arg = LaunchConfiguration
+    # seq and path are exclusive in the player: path wins when given.
+    seq_or_empty = PythonExpression(["'' if '", arg('path'), "' else '", arg('seq'), "'"])
+    player = Node(
+        package=PACKAGE, executable='player', name='player', output='screen',
+        parameters=[
+            os.path.join(share, 'config', 'player.yaml'),
+            {'seq': ParameterValue(seq_or_empty, value_type=str),
+             'path': ParameterValue(arg('path'), value_type=str),
+             'data_root': ParameterValue(arg('data_root'), value_type=str),
+             'rate': ParameterValue(arg('rate'), value_type=float),
+             'loop': ParameterValue(arg('loop'), value_type=bool),
+             'clock': ParameterValue(arg('use_sim_time'), value_type=bool),
+             'qos': ParameterValue(arg('qos'), value_type=str),
+             'wait_for_subscribers': ParameterValue(arg('wait_for_subscribers'),
+                                                    value_type=int)},
+        ],
+        remappings=[
+            ('/stereo/left/image_raw', arg('left_image')),
+            ('/stereo/right/image_raw', arg('right_image')),
+            ('/stereo/left/camera_info', arg('left_info')),
+            ('/stereo/right/camera_info', arg('right_info')),
+            ('/ground_truth/odom', arg('odom')),
+        ],
+    )
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=doc)
+         for name, default, doc in ARGUMENTS] + [player])

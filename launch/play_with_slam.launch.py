@@ -1,0 +1,86 @@
+"""Player + a SLAM node + recording of its estimate, for any stereo SLAM that speaks ROS 2.
+
+``ros2 launch vslam_weather_ros play_with_slam.launch.py seq:=urban_fog_100`` runs our baseline
+``stereo_vo``; another system plugs in by arguments, e.g. ::
+
+    ros2 launch vslam_weather_ros play_with_slam.launch.py seq:=urban_rain_50 \\
+        slam_package:=orbslam3_ros2 slam_executable:=stereo slam_name:=orbslam3 \\
+        slam_params:=/path/to/orbslam3.yaml slam_odom:=/orbslam3/odom \\
+        slam_left_image:=/camera/left slam_right_image:=/camera/right
+
+The ``slam_*_image`` / ``slam_*_info`` arguments are the SLAM node's own input names; they are
+remapped onto the player's topics.  The recorder writes ``slam_odom`` (Odometry or PoseStamped)
+and the ground truth into the bag ``out``; score it with
+``ros2 run vslam_weather_ros evaluate --gt <seq> --est <out> --topic <slam_odom>``.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription
+from launch.conditions import IfCondition
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+PACKAGE = 'vslam_weather_ros'
+
+
+def generate_launch_description() -> LaunchDescription:
+    share = get_package_share_directory(PACKAGE)
+    arg = LaunchConfiguration
+    arguments = [
+        ('seq', 'urban_default', 'sequence id under the data root'),
+        ('path', '', 'play this sequence folder or bag instead of seq'),
+        ('data_root', '', "data root ('' = $VSLAM_WEATHER_DATA, else the XDG data dir)"),
+        ('rate', '1.0', 'playback speed; lower it when the SLAM cannot keep up'),
+        ('use_sim_time', 'false', 'player publishes /clock; SLAM and recorder use it'),
+        ('slam_package', PACKAGE, 'package of the SLAM node'),
+        ('slam_executable', 'stereo_vo', 'executable of the SLAM node'),
+        ('slam_name', 'stereo_vo', 'node name (the key in its parameter file)'),
+        ('slam_params', os.path.join(share, 'config', 'stereo_vo.yaml'),
+         'parameter file of the SLAM node'),
+        ('slam_left_image', '/stereo/left/image_raw', "the SLAM node's left image input"),
+        ('slam_right_image', '/stereo/right/image_raw', "the SLAM node's right image input"),
+        ('slam_left_info', '/stereo/left/camera_info', "the SLAM node's left CameraInfo input"),
+        ('slam_right_info', '/stereo/right/camera_info',
+         "the SLAM node's right CameraInfo input"),
+        ('slam_odom', '/vo/odom', "the SLAM node's pose output (Odometry or PoseStamped)"),
+        ('record', 'true', 'record slam_odom and the ground truth'),
+        ('out', 'slam_run', 'bag the recorder writes'),
+    ]
+    player = IncludeLaunchDescription(
+        PythonLaunchDescriptionSource(os.path.join(share, 'launch', 'play.launch.py')),
+        launch_arguments={'seq': arg('seq'), 'path': arg('path'), 'data_root': arg('data_root'),
+                          'rate': arg('rate'), 'use_sim_time': arg('use_sim_time'),
+                          'wait_for_subscribers': '1'}.items())
+    slam = Node(
+        package=arg('slam_package'), executable=arg('slam_executable'), name=arg('slam_name'),
+        output='screen',
+        parameters=[arg('slam_params'),
+                    {'use_sim_time': ParameterValue(arg('use_sim_time'), value_type=bool)}],
+        remappings=[
+            (arg('slam_left_image'), '/stereo/left/image_raw'),
+            (arg('slam_right_image'), '/stereo/right/image_raw'),
+            (arg('slam_left_info'), '/stereo/left/camera_info'),
+            (arg('slam_right_info'), '/stereo/right/camera_info'),
+        ],
+    )
+    recorder = Node(
+        package=PACKAGE, executable='recorder', name='recorder', output='screen',
+        condition=IfCondition(arg('record')),
+        parameters=[
+            os.path.join(share, 'config', 'recorder.yaml'),
+            {'out': ParameterValue(arg('out'), value_type=str),
+             'format': 'mcap',
+             'topics': ParameterValue([arg('slam_odom'), ',/ground_truth/odom'],
+                                      value_type=str),
+             'sequence_id': ParameterValue(arg('seq'), value_type=str),
+             'use_sim_time': ParameterValue(arg('use_sim_time'), value_type=bool)},
+        ],
+    )
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=doc)
+         for name, default, doc in arguments] + [slam, recorder, player])

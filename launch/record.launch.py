@@ -1,0 +1,59 @@
+"""Record the stream: ``ros2 launch vslam_weather_ros record.launch.py out:=run1 source:=sim``.
+
+Starts the ``recorder`` (``config/recorder.yaml`` + the arguments below) and, with
+``source:=sim`` or ``source:=player``, the node that feeds it (``sim.launch.py`` /
+``play.launch.py`` included with ``seq`` and ``use_sim_time``).  ``source:=none`` records
+whatever already runs.  Stop with Ctrl-C: the recorder closes the MCAP and the native folder.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription
+from launch.conditions import IfCondition
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+PACKAGE = 'vslam_weather_ros'
+
+ARGUMENTS = [
+    ('out', 'recording', 'output name (bag folder / native folder)'),
+    ('format', 'mcap', 'mcap | native | both'),
+    ('topics', '', "comma-separated topics ('' = the player's topics)"),
+    ('duration', '0.0', 'stop after this many seconds (0 = until Ctrl-C)'),
+    ('sequence_id', '', 'written into sequence.yaml and the bag metadata'),
+    ('source', 'none', 'none | sim | player: also start the node that publishes'),
+    ('seq', 'urban_default', 'sequence id for source:=sim or source:=player'),
+    ('use_sim_time', 'false', 'use /clock (and make the source publish it)'),
+]
+
+
+def generate_launch_description() -> LaunchDescription:
+    share = get_package_share_directory(PACKAGE)
+    arg = LaunchConfiguration
+    recorder = Node(
+        package=PACKAGE, executable='recorder', name='recorder', output='screen',
+        parameters=[
+            os.path.join(share, 'config', 'recorder.yaml'),
+            {'out': ParameterValue(arg('out'), value_type=str),
+             'format': ParameterValue(arg('format'), value_type=str),
+             'topics': ParameterValue(arg('topics'), value_type=str),
+             'duration': ParameterValue(arg('duration'), value_type=float),
+             'sequence_id': ParameterValue(arg('sequence_id'), value_type=str),
+             'use_sim_time': ParameterValue(arg('use_sim_time'), value_type=bool)},
+        ],
+    )
+    sources = [
+        IncludeLaunchDescription(
+            PythonLaunchDescriptionSource(os.path.join(share, 'launch', f'{kind}.launch.py')),
+            launch_arguments={'seq': arg('seq'), 'use_sim_time': arg('use_sim_time'),
+                              'wait_for_subscribers': '1'}.items(),
+            condition=IfCondition(PythonExpression(["'", arg('source'), f"' == '{kind}'"])))
+        for kind in ('sim', 'play')
+    ]
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=doc)
+         for name, default, doc in ARGUMENTS] + [recorder] + sources)

@@ -1,0 +1,224 @@
+"""The launch files are valid for a real Jazzy install, checked without ``launch`` installed.
+
+``launch``/``launch_ros`` are not on PyPI, so the files are read as Python syntax trees: every
+``Node`` names an executable of setup.py, every parameter it sets is declared in that node's
+``config/*.yaml``, every remapped name is a topic the node really uses, every
+``LaunchConfiguration`` is declared, and included launch files exist and declare what they are
+given.  Where ``launch`` is importable (a ROS install) the descriptions are also really built.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass, field
+import importlib.util
+from pathlib import Path
+import re
+
+import pytest
+import yaml
+
+from vslam_weather_ros.topics import TOPICS
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH_DIR = ROOT / 'launch'
+REQUIRED = ('play.launch.py', 'sim.launch.py', 'record.launch.py', 'play_with_slam.launch.py')
+ALLOWED_IMPORTS = {'os', 'launch', 'launch_ros', 'ament_index_python'}
+OUR_TOPICS = {TOPICS.left_image, TOPICS.right_image, TOPICS.left_info, TOPICS.right_info,
+              TOPICS.odom}
+#: Topics each of our executables subscribes or publishes (what a remap may rename).
+NODE_TOPICS = {'player': OUR_TOPICS, 'sim': OUR_TOPICS, 'recorder': set(),
+               'stereo_vo': OUR_TOPICS - {TOPICS.odom} | {'/vo/odom'}}
+
+
+def setup_executables() -> set[str]:
+    text = (ROOT / 'setup.py').read_text()
+    block = text[text.index('EXECUTABLES = {'):text.index('}', text.index('EXECUTABLES = {'))]
+    return set(re.findall(r"'(\w+)': 'vslam_weather_ros\.", block))
+
+
+def config_parameters(name: str) -> dict[str, dict]:
+    data = yaml.safe_load((ROOT / 'config' / name).read_text())
+    return {node: body['ros__parameters'] for node, body in data.items()}
+
+
+@dataclass
+class LaunchFile:
+    """What a launch file declares and uses, read from its syntax tree."""
+
+    path: Path
+    tree: ast.Module
+    constants: dict[str, str] = field(default_factory=dict)
+    arguments: dict[str, str] = field(default_factory=dict)
+    configurations: set[str] = field(default_factory=set)
+    nodes: list[ast.Call] = field(default_factory=list)
+    includes: list[ast.Call] = field(default_factory=list)
+
+    @classmethod
+    def read(cls, path: Path) -> LaunchFile:
+        lf = cls(path, ast.parse(path.read_text(), filename=str(path)))
+        for node in ast.walk(lf.tree):
+            if isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant) and all(
+                    isinstance(t, ast.Name) for t in node.targets):
+                for target in node.targets:
+                    lf.constants[target.id] = node.value.value
+        for node in ast.walk(lf.tree):
+            if isinstance(node, ast.Assign) and any(
+                    isinstance(t, ast.Name) and t.id.lower() == 'arguments'
+                    for t in node.targets):
+                for elt in node.value.elts:
+                    name, default = elt.elts[0].value, lf.value(elt.elts[1])
+                    assert name not in lf.arguments, f'{path.name}: {name} declared twice'
+                    lf.arguments[name] = default
+            if isinstance(node, ast.Call):
+                fn = node.func.id if isinstance(node.func, ast.Name) else getattr(
+                    node.func, 'attr', '')
+                if fn in ('LaunchConfiguration', 'arg') and node.args:
+                    lf.configurations.add(node.args[0].value)
+                elif fn == 'Node':
+                    lf.nodes.append(node)
+                elif fn == 'IncludeLaunchDescription':
+                    lf.includes.append(node)
+                elif fn == 'DeclareLaunchArgument' and isinstance(node.args[0], ast.Constant):
+                    lf.arguments[node.args[0].value] = ''
+        return lf
+
+    def value(self, node: ast.AST) -> object:
+        """A literal, a module constant, or ``os.path.join(share, ...)`` as a repo path."""
+        if isinstance(node, ast.Constant):
+            return node.value
+        if isinstance(node, ast.Name) and node.id in self.constants:
+            return self.constants[node.id]
+        if isinstance(node, ast.Call) and getattr(node.func, 'attr', '') == 'join':
+            parts = [self.value(a) for a in node.args[1:]]
+            if all(isinstance(p, str) for p in parts):
+                return str(ROOT.joinpath(*parts))
+        if isinstance(node, ast.JoinedStr):
+            return None
+        if isinstance(node, ast.Call) and getattr(node.func, 'id', '') in (
+                'LaunchConfiguration', 'arg'):
+            return ('$', node.args[0].value)
+        return None
+
+    def resolve(self, node: ast.AST) -> object:
+        """Like :meth:`value`, with launch arguments replaced by their defaults."""
+        v = self.value(node)
+        if isinstance(v, tuple) and v[0] == '$':
+            return self.arguments[v[1]]
+        return v
+
+    def kwarg(self, call: ast.Call, name: str) -> ast.AST | None:
+        return next((k.value for k in call.keywords if k.arg == name), None)
+
+
+@pytest.fixture(scope='module')
+def launch_files() -> dict[str, LaunchFile]:
+    return {p.name: LaunchFile.read(p) for p in sorted(LAUNCH_DIR.glob('*.launch.py'))}
+
+
+def test_required_launch_files_exist(launch_files: dict[str, LaunchFile]) -> None:
+    assert set(REQUIRED) <= set(launch_files)
+
+
+@pytest.mark.parametrize('name', REQUIRED)
+def test_structure_and_imports(launch_files: dict[str, LaunchFile], name: str) -> None:
+    lf = launch_files[name]
+    funcs = [n.name for n in lf.tree.body if isinstance(n, ast.FunctionDef)]
+    assert 'generate_launch_description' in funcs
+    for node in ast.walk(lf.tree):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            mods = [node.module] if isinstance(node, ast.ImportFrom) else [
+                a.name for a in node.names]
+            for mod in mods:
+                assert mod.split('.')[0] in ALLOWED_IMPORTS, f'{name} imports {mod}'
+    undeclared = lf.configurations - set(lf.arguments)
+    assert not undeclared, f'{name}: LaunchConfiguration without DeclareLaunchArgument: ' \
+        f'{sorted(undeclared)}'
+    for required in ('use_sim_time',):
+        assert required in lf.arguments, f'{name} lacks {required}'
+
+
+@pytest.mark.parametrize('name', REQUIRED)
+def test_nodes_reference_real_executables_parameters_and_topics(
+        launch_files: dict[str, LaunchFile], name: str) -> None:
+    lf = launch_files[name]
+    executables = setup_executables()
+    for call in lf.nodes:
+        package = lf.resolve(lf.kwarg(call, 'package'))
+        executable = lf.resolve(lf.kwarg(call, 'executable'))
+        node_name = lf.resolve(lf.kwarg(call, 'name'))
+        assert package == 'vslam_weather_ros', (name, package)
+        assert executable in executables, f'{name}: no executable {executable!r} in setup.py'
+        params = lf.kwarg(call, 'parameters')
+        assert isinstance(params, ast.List), f'{name}: {executable} has no parameters list'
+        files = [lf.resolve(e) for e in params.elts if not isinstance(e, ast.Dict)]
+        declared: set[str] = {'use_sim_time'}
+        for path in files:
+            assert isinstance(path, str) and Path(path).is_file(), f'{name}: {path}'
+            assert Path(path).parent == ROOT / 'config', path
+            by_node = config_parameters(Path(path).name)
+            assert node_name in by_node, f'{path} has no section {node_name!r}'
+            declared |= set(by_node[node_name])
+        for d in (e for e in params.elts if isinstance(e, ast.Dict)):
+            keys = {k.value for k in d.keys}
+            assert keys <= declared, f'{name}: {executable} gets unknown parameters ' \
+                f'{sorted(keys - declared)}'
+        remaps = lf.kwarg(call, 'remappings')
+        for pair in (remaps.elts if remaps is not None else []):
+            src, dst = (lf.resolve(e) for e in pair.elts)
+            ours = src if src in OUR_TOPICS | {'/vo/odom'} else dst
+            assert ours in NODE_TOPICS[executable], f'{name}: {executable} remaps {src}->{dst}'
+            assert all(isinstance(t, str) and t.startswith('/') for t in (src, dst))
+
+
+@pytest.mark.parametrize('name', REQUIRED)
+def test_includes_exist_and_declare_what_they_get(launch_files: dict[str, LaunchFile],
+                                                  name: str) -> None:
+    lf = launch_files[name]
+    for call in lf.includes:
+        source = call.args[0]
+        assert isinstance(source, ast.Call)
+        target = source.args[0]
+        if isinstance(target, ast.Call) and isinstance(target.args[-1], ast.JoinedStr):
+            kinds = ['sim', 'play']  # the f-string of record.launch.py
+            paths = [f'{k}.launch.py' for k in kinds]
+        else:
+            paths = [Path(lf.value(target)).name]
+        given = lf.kwarg(call, 'launch_arguments')
+        keys = {k.value for k in given.func.value.keys} if given is not None else set()
+        for p in paths:
+            assert p in launch_files, f'{name} includes missing {p}'
+            missing = keys - set(launch_files[p].arguments)
+            assert not missing, f'{name} passes {sorted(missing)} that {p} does not declare'
+
+
+def test_slam_defaults_are_our_vo(launch_files: dict[str, LaunchFile]) -> None:
+    lf = launch_files['play_with_slam.launch.py']
+    args = lf.arguments
+    assert args['slam_executable'] in setup_executables()
+    assert Path(args['slam_params']).name == 'stereo_vo.yaml'
+    assert args['slam_name'] in config_parameters('stereo_vo.yaml')
+    assert args['slam_odom'] == '/vo/odom'
+    for cam in ('left', 'right'):
+        assert args[f'slam_{cam}_image'] == TOPICS.image(cam)
+        assert args[f'slam_{cam}_info'] == TOPICS.info(cam)
+
+
+def test_installed_share_has_launch_and_config_files() -> None:
+    from ament_index_python.packages import get_package_share_directory
+
+    share = Path(get_package_share_directory('vslam_weather_ros'))
+    for name in REQUIRED:
+        assert (share / 'launch' / name).is_file(), f'{name} not installed: rebuild (colcon)'
+    assert (share / 'config' / 'stereo_vo.yaml').is_file()
+
+
+@pytest.mark.skipif(importlib.util.find_spec('launch_ros') is None,
+                    reason='launch/launch_ros not installed (PyPI has no Jazzy wheels)')
+@pytest.mark.parametrize('name', REQUIRED)
+def test_really_loads_with_launch(name: str) -> None:
+    from launch import LaunchDescription
+    from launch.launch_description_sources import PythonLaunchDescriptionSource
+
+    desc = PythonLaunchDescriptionSource(str(LAUNCH_DIR / name)).get_launch_description(None)
+    assert isinstance(desc, LaunchDescription)

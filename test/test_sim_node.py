@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from dataclasses import fields
 from pathlib import Path
 import subprocess
-from test.helpers import installed_executable
+from test.helpers import installed_executable, running
 from test.test_player import Probe, probe, STREAMS
 import threading
 from typing import Iterator
@@ -37,19 +36,12 @@ def ros_context() -> Iterator[None]:
     rclpy.try_shutdown()
 
 
-@contextmanager
-def sim_node(params: dict[str, object], env: dict[str, str]) -> Iterator[subprocess.Popen]:
-    args = [str(installed_executable('sim')), '--ros-args']
+def sim_node(params: dict[str, object], env: dict[str, str]):  # noqa: ANN201
+    """The installed ``sim`` executable with ``-p name:=value`` for each parameter."""
+    args = ['--ros-args']
     for name, value in params.items():
         args += ['-p', f'{name}:={value}']
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.communicate(timeout=10)
+    return running('sim', args, env)
 
 
 def _set(p: Probe, name: str, value: float | int) -> tuple[bool, str]:
@@ -126,11 +118,11 @@ def test_weather_changes_live_and_restart_only_parameters_are_refused(
         ok, _ = _set(p, 'fog', 1.0)
         assert ok
         changed_at = p.count(topic)
-        assert p.wait(lambda: p.count(topic) >= changed_at + 5, 30.0)
+        assert p.wait(lambda: p.count(topic) >= changed_at + 12, 30.0)
         proc.terminate()
     arrivals = [t for t, _ in p.got[topic]]
-    paced = np.diff(arrivals[:changed_at])
-    assert np.median(paced) > 0.02  # real-time pacing, not a burst
+    paced = np.diff(arrivals[changed_at + 1:])
+    assert np.median(paced) > 0.025  # real-time pacing at 30 Hz, not a burst
     clear = image_to_numpy(p.msgs(topic)[0]).astype(float)
     foggy = image_to_numpy(p.msgs(topic)[-1]).astype(float)
     # 100 % fog turns the blue sky and the colours to grey airlight, and lowers contrast.

@@ -42,7 +42,8 @@ def build_hooks(model: mujoco.MjModel, rig: StereoRig, weather: WeatherParams, s
     image_hooks: list = []
     if physical.particles:
         scene_hooks.append(ParticleHook(physical.particles, seed=seed,
-                                        fovx_deg=rig.fovx_deg, fovy_deg=rig.fovy_deg))
+                                        fovx_deg=rig.fovx_deg, fovy_deg=rig.fovy_deg,
+                                        fx_px=rig.fx))
     if physical.atmosphere.active:
         image_hooks.append(AtmosphereHook(physical.atmosphere, rig))
     return scene_hooks, image_hooks

@@ -41,10 +41,12 @@ GEOM_DTYPE = np.dtype({
                 140, 141, 244, 248, 252],
     'itemsize': 256})
 
-_GEOM_TYPE = {'rain': int(mujoco.mjtGeom.mjGEOM_BOX), 'snow': int(mujoco.mjtGeom.mjGEOM_SPHERE),
-              'leaves': int(mujoco.mjtGeom.mjGEOM_BOX), 'dust': int(mujoco.mjtGeom.mjGEOM_SPHERE)}
+_GEOM_TYPE = {'rain': int(mujoco.mjtGeom.mjGEOM_LINE), 'snow': int(mujoco.mjtGeom.mjGEOM_SPHERE),
+              'leaves': int(mujoco.mjtGeom.mjGEOM_BOX), 'dust': int(mujoco.mjtGeom.mjGEOM_LINE)}
 #: Box centre ahead of the cameras along the viewing direction (m): little is wasted behind.
 BOX_FORWARD_M = 5.5
+#: Widest rain line in pixels (a drop right at the lens would otherwise be a wall).
+MAX_LINE_PX = 5.0
 #: Particles closer than this to the lens are dropped (inside the near clip plane anyway).
 MIN_RANGE_M = 0.1
 _view_cache: dict[int, np.ndarray] = {}
@@ -134,13 +136,17 @@ class ParticleHook:
             centre is their mean position, so every camera of one frame sees exactly the same
             particles.
         fovx_deg, fovy_deg: the cameras' fields of view, for frustum culling.
+        fx_px: focal length in pixels: rain is drawn as lines (one cheap draw each, ~3x
+            cheaper than a box on llvmpipe) whose pixel width is the drop's projected width.
         far_m: particles beyond this depth are not drawn: a 8 mm streak is 0.2 px wide at
             15 m on the paper's rig, and on llvmpipe every drawn geom costs ~20-100 us.
     """
 
     def __init__(self, species: Sequence[ParticleSpecies], *, seed: int,
                  camera_names: Sequence[str] | None = None,
-                 fovx_deg: float = 90.0, fovy_deg: float = 73.74, far_m: float = 15.0) -> None:
+                 fovx_deg: float = 90.0, fovy_deg: float = 73.74, far_m: float = 15.0,
+                 fx_px: float = 400.0) -> None:
+        self.fx_px = fx_px
         self.camera_names = tuple(camera_names) if camera_names is not None else None
         self._tan_x = math.tan(math.radians(fovx_deg) / 2.0) * 1.05
         self._tan_y = math.tan(math.radians(fovy_deg) / 2.0) * 1.05
@@ -219,7 +225,7 @@ class ParticleHook:
             if sp.kind == 'leaves':
                 angle = field.spin_rate * t + field.phase[:, 0]
                 rot = _rotation(field.spin_axis * angle[:, None])
-            elif sp.kind == 'rain':
+            elif sp.kind in ('rain', 'dust'):  # motion-blurred streaks along the velocity
                 rot = np.broadcast_to(_streak_mat(np.asarray(sp.velocity_mps, float)),
                                       (sp.count, 3, 3))
             else:
@@ -268,8 +274,17 @@ class ParticleHook:
             block['texuniform'] = 0
             block['texcoord'] = 0
             block['segid'] = -1
-            block['size'] = field.size[idx]
-            block['pos'] = pos[idx]
+            if field.geom_type == int(mujoco.mjtGeom.mjGEOM_LINE):
+                # A line is drawn from pos along its z axis for size[2] metres, size[0] pixels
+                # wide: centre it on the drop and give it the drop's projected width.
+                half = field.size[idx, 2:3] * rot[idx, :, 2]
+                block['pos'] = pos[idx] - half
+                width_px = np.clip(self.fx_px * 2.0 * field.size[idx, 0] / depth[idx], 1.0,
+                                   MAX_LINE_PX)
+                block['size'] = np.stack([width_px, width_px, 2.0 * field.size[idx, 2]], axis=1)
+            else:
+                block['size'] = field.size[idx]
+                block['pos'] = pos[idx]
             block['mat'] = rot[idx].reshape(n, 9)
             block['rgba'] = field.rgba[idx]
             block['emission'] = sp.emission

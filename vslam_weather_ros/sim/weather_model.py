@@ -255,10 +255,12 @@ def particles_for(weather: WeatherParams, exposure_s: float = DEFAULT_EXPOSURE_S
             emission=0.1))
     if weather.dust > 0:
         dx, dy = DUST_WIND_MPS
+        # Grains fly with the wind: over one exposure each is a short horizontal streak.
+        speed = math.sqrt(dx * dx + dy * dy + 0.3 ** 2)
         species.append(ParticleSpecies(
             kind='dust', count=_count('dust', weather.dust), box_m=DUST_BOX_M,
-            size_m=(0.004, 0.004, 0.004), velocity_mps=(dx, dy, -0.3), sway_m=0.2,
-            sway_hz=1.0, rgba=(0.52, 0.40, 0.26, 1.0), emission=0.2))
+            size_m=(0.003, 0.003, 0.5 * speed * exposure_s), velocity_mps=(dx, dy, -0.3),
+            sway_m=0.2, sway_hz=1.0, rgba=(0.52, 0.40, 0.26, 0.85), emission=0.2))
     return tuple(species)
 
 

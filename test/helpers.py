@@ -15,7 +15,7 @@ def installed_executable(name: str) -> Path:
     return path
 
 
-def textured_image(height: int, width: int, seed: int) -> 'np.ndarray':
+def textured_image(height: int, width: int, seed: int):  # -> np.ndarray (uint8 HxWx3)
     """Deterministic RGB noise: every pixel distinct enough that a lossy step would show."""
     import numpy as np
 

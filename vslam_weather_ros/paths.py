@@ -40,11 +40,13 @@ class LocatedSequence:
     kind: str  # 'native' | 'bag'
 
 
-def _is_native(path: Path) -> bool:
+def is_native_sequence(path: Path) -> bool:
+    """A folder with an ``airsim_rec.txt``: cheap enough to call on every entry of a root."""
     return path.is_dir() and (path / 'airsim_rec.txt').is_file()
 
 
-def _is_bag(path: Path) -> bool:
+def is_bag(path: Path) -> bool:
+    """A bare ``.mcap`` file or a rosbag2 directory (``metadata.yaml``)."""
     return (path.is_file() and path.suffix == '.mcap') or (
         path.is_dir() and (path / 'metadata.yaml').is_file())
 
@@ -57,9 +59,9 @@ def candidates(root: Path, seq_id: str) -> list[Path]:
 def locate(seq_id: str, root: Path) -> LocatedSequence | None:
     check_plain_name(seq_id)
     for path in candidates(root, seq_id):
-        if _is_native(path):
+        if is_native_sequence(path):
             return LocatedSequence(seq_id, path, 'native')
-        if _is_bag(path):
+        if is_bag(path):
             return LocatedSequence(seq_id, path, 'bag')
     return None
 
@@ -72,9 +74,9 @@ def list_local(root: Path) -> dict[str, LocatedSequence]:
     for entry in sorted(root.iterdir()):
         if entry.name.startswith('.'):
             continue  # temp folders of an unfinished write
-        if _is_native(entry):
+        if is_native_sequence(entry):
             found.setdefault(entry.name, LocatedSequence(entry.name, entry, 'native'))
-        elif _is_bag(entry):
+        elif is_bag(entry):
             name = entry.name.removesuffix('.mcap').removesuffix('_bag')
             found.setdefault(name, LocatedSequence(name, entry, 'bag'))
     return found

@@ -244,20 +244,19 @@ def _image_path(root: Path, table: _Table, line_no: int, name: str) -> Path:
 # --------------------------------------------------------------------------- reading
 
 def read_png_rgb(path: Path) -> np.ndarray:
-    """Decode a PNG to uint8 HxWx3 RGB (alpha dropped, grey expanded)."""
+    """Decode a PNG to uint8 HxWx3 RGB (alpha dropped, grey expanded).
+
+    OpenCV decodes straight to RGB (``IMREAD_COLOR_RGB``): no BGR->RGB pass, which matters
+    because playback is bound by PNG decoding.
+    """
     try:
         buf = np.fromfile(path, dtype=np.uint8)
     except OSError as err:
         raise SequenceError(f'{path}: cannot read image: {err.strerror}') from err
-    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    img = cv2.imdecode(buf, cv2.IMREAD_COLOR_RGB)
     if img is None:
         raise SequenceError(f'{path}: not a decodable image')
-    if img.dtype != np.uint8:
-        raise SequenceError(f'{path}: expected 8-bit colour, got {img.dtype}')
-    if img.ndim == 2:
-        return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
-    code = cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
-    return cv2.cvtColor(img, code)
+    return img
 
 
 def encode_png_rgb(rgb: np.ndarray, level: int = 1) -> bytes:

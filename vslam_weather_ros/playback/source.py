@@ -26,7 +26,7 @@ from typing import Any, Callable, Optional, Protocol, Sequence
 from vslam_weather_ros.camera import CAMERAS, StereoRig
 from vslam_weather_ros.errors import SequenceError
 from vslam_weather_ros.frames import body_ned_to_base_flu
-from vslam_weather_ros.paths import _is_bag, _is_native
+from vslam_weather_ros.paths import is_bag, is_native_sequence
 from vslam_weather_ros.topics import FRAME_IDS, FrameIds, TOPICS, Topics
 
 _LOG = logging.getLogger(__name__)
@@ -179,9 +179,9 @@ def register_source(kind: str, factory: SourceFactory) -> None:
 
 def detect_kind(path: Path) -> str:
     """``native`` or ``bag`` for a folder/file, else SequenceError saying what is there."""
-    if _is_native(path):
+    if is_native_sequence(path):
         return 'native'
-    if _is_bag(path):
+    if is_bag(path):
         return 'bag'
     if not path.exists():
         raise SequenceError(f'{path}: no such sequence folder or bag')

@@ -124,3 +124,24 @@ def test_level_table_rows_for_the_docs() -> None:
     assert {row['parameter'] for row in rows} == {'fog', 'dust', 'rain', 'snow', 'leaves'}
     fog75 = next(r for r in rows if r['parameter'] == 'fog' and r['level'] == 0.75)
     assert 50.0 < fog75['visibility_m'] < 120.0
+
+
+def test_lighting_is_applied_from_captured_base_and_never_compounds() -> None:
+    import mujoco
+    import numpy as np
+
+    from vslam_weather_ros.camera import StereoRig
+    from vslam_weather_ros.sim.effects import build_hooks
+
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><light diffuse="0.8 0.8 0.8" ambient="0.3 0.3 0.3"/>'
+        '</worldbody></mujoco>')
+    rig = StereoRig.paper(64, 48)
+    scene_hooks, image_hooks = build_hooks(model, rig, WeatherParams(dust=1.0), 0)
+    dusty = model.light_diffuse.copy()
+    assert dusty[0, 0] < 0.8 and dusty[0, 2] < dusty[0, 0]  # dimmer and warm (less blue)
+    assert scene_hooks and image_hooks
+    build_hooks(model, rig, WeatherParams(dust=1.0), 0)
+    assert np.allclose(model.light_diffuse, dusty)  # same weather twice: same lights
+    assert build_hooks(model, rig, WeatherParams(), 0) == ([], [])
+    assert np.allclose(model.light_diffuse, 0.8) and np.allclose(model.light_ambient, 0.3)

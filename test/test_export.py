@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
+from test.helpers import make_native_sequence
 
 import numpy as np
 import pytest
 
-from test.helpers import make_native_sequence
 from vslam_weather_ros.cli.export import main
 from vslam_weather_ros.errors import ExportError, SequenceError
 from vslam_weather_ros.export import export, open_source

@@ -28,6 +28,7 @@ from vslam_weather_ros.export import export, open_source
 from vslam_weather_ros.formats import bag as bagfmt
 from vslam_weather_ros.formats.native import open_sequence
 from vslam_weather_ros.frames import Pose
+from vslam_weather_ros.recording.assembler import StereoAssembler
 from vslam_weather_ros.recording.session import Recorder, RecorderConfig
 from vslam_weather_ros.topics import TOPICS
 import yaml
@@ -264,3 +265,19 @@ def test_config_yaml_mirrors_recorder_defaults() -> None:
     params = yaml.safe_load((root / 'config' / 'recorder.yaml').read_text())
     params = params['recorder']['ros__parameters']
     assert params == {f.name: f.default for f in fields(RecorderParams)}
+
+
+def test_assembler_poses_far_ahead_of_images() -> None:
+    """Odometry hundreds of frames ahead of a busy image queue still pairs every frame."""
+    asm = StereoAssembler(max_pending=8)
+    pose = Pose(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+    img = np.zeros((4, 4, 3), np.uint8)
+    out = []
+    for stamp in range(300):
+        out += asm.add_pose(stamp, pose)
+    for stamp in range(300):
+        out += asm.add_image('left', stamp, img)
+        out += asm.add_image('right', stamp, img)
+    asm.finish()
+    assert [f.stamp_ns for f in out] == list(range(300))
+    assert not asm.stats.dropped

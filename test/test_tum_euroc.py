@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from test.helpers import make_native_sequence
 
 import cv2
 import numpy as np
 import pytest
 
-from test.helpers import make_native_sequence
 from vslam_weather_ros.export import export, ned_to_map, open_source
 from vslam_weather_ros.formats.native import open_sequence, read_png_rgb
 from vslam_weather_ros.formats.tum import read_tum

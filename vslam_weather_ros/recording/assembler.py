@@ -1,10 +1,13 @@
 """Stereo frames from separate topics: pair left/right by identical stamp, add the pose.
 
-Each topic arrives in order (DDS keeps per-writer order), but topics interleave freely.  A frame
-is complete when its left image, right image and ground-truth pose with the *same* stamp are
-all here.  When a newer frame completes, an older incomplete one can never complete any more
-(its missing parts would have arrived first on their topics), so it is dropped with the reason;
-frames therefore leave strictly in stamp order, which the native writer requires.
+Each topic arrives in order (DDS keeps per-writer order), but topics interleave freely and
+run ahead of each other: small odometry messages can be hundreds of frames ahead of images
+waiting in a busy recorder's queue.  So poses are kept apart (cheap, up to ``max_poses``) and
+only images wait in partial frames (bounded by ``max_pending``).  A frame is complete when its
+left image, right image and ground-truth pose with the *same* stamp are all here.  When a newer
+frame completes, an older incomplete one can never complete any more (its missing parts would
+have arrived first on their topics), so it is dropped with the reason; frames therefore leave
+strictly in stamp order, which the native writer requires.
 """
 
 from __future__ import annotations
@@ -29,14 +32,10 @@ class StereoFrame:
 class _Partial:
     left: np.ndarray | None = None
     right: np.ndarray | None = None
-    pose: Pose | None = None
 
-    def complete(self) -> bool:
-        return self.left is not None and self.right is not None and self.pose is not None
-
-    def missing(self) -> str:
-        parts = [name for name, v in (('left image', self.left), ('right image', self.right),
-                                      ('pose', self.pose)) if v is None]
+    def missing(self, has_pose: bool) -> str:
+        parts = [name for name, v in (('left image', self.left), ('right image', self.right))
+                 if v is None] + ([] if has_pose else ['pose'])
         return ' and '.join(parts)
 
 
@@ -45,19 +44,32 @@ class StereoAssembler:
     """Collects parts by stamp; :meth:`add_*` return the frames they completed, oldest first.
 
     Args:
-        stats: where drops are counted (reason prefix ``native: no ...``).
-        max_pending: incomplete stamps kept at most (a stalled topic cannot grow memory).
+        stats: where drops are counted (reason prefix ``native: ...``).
+        max_pending: stamps with images but no complete frame kept at most (memory bound).
+        max_poses: poses kept ahead of their images at most.
     """
 
     stats: RecordingStats = field(default_factory=RecordingStats)
     max_pending: int = 64
+    max_poses: int = 100_000
     _parts: dict[int, _Partial] = field(default_factory=dict)
+    _poses: dict[int, Pose] = field(default_factory=dict)
     _last_out: int | None = None
 
     def add_image(self, camera: str, stamp_ns: int, rgb: np.ndarray) -> list[StereoFrame]:
-        part = self._part(stamp_ns, f'{camera} image')
-        if part is None:
+        stamp_ns = int(stamp_ns)
+        if self._is_late(stamp_ns, f'{camera} image'):
             return []
+        part = self._parts.get(stamp_ns)
+        if part is None:
+            if len(self._parts) >= self.max_pending:
+                oldest = min(self._parts)
+                self._drop(oldest, self._parts.pop(oldest))
+                if stamp_ns < oldest:
+                    self.stats.drop(f'native: {camera} image older than {self.max_pending} '
+                                    f'pending frames')
+                    return []
+            part = self._parts[stamp_ns] = _Partial()
         if camera == 'left':
             part.left = rgb
         else:
@@ -65,39 +77,42 @@ class StereoAssembler:
         return self._emit(stamp_ns)
 
     def add_pose(self, stamp_ns: int, T_ned_body: Pose) -> list[StereoFrame]:  # noqa: N803
-        part = self._part(stamp_ns, 'pose')
-        if part is None:
+        stamp_ns = int(stamp_ns)
+        if self._is_late(stamp_ns, 'pose'):
             return []
-        part.pose = T_ned_body
-        return self._emit(stamp_ns)
+        if len(self._poses) >= self.max_poses:
+            self._poses.pop(min(self._poses))
+            self.stats.drop('native: pose without images (too many ahead)')
+        self._poses[stamp_ns] = T_ned_body
+        return self._emit(stamp_ns) if stamp_ns in self._parts else []
 
     def finish(self) -> None:
         """Count what never completed (end of recording)."""
-        for part in self._parts.values():
-            self.stats.drop(f'native: incomplete frame (no {part.missing()})')
+        for stamp, part in sorted(self._parts.items()):
+            self._drop(stamp, part)
         self._parts.clear()
+        self._poses.clear()
 
-    def _part(self, stamp_ns: int, what: str) -> _Partial | None:
-        stamp_ns = int(stamp_ns)
+    def _is_late(self, stamp_ns: int, what: str) -> bool:
         if self._last_out is not None and stamp_ns <= self._last_out:
             self.stats.drop(f'native: late or repeated {what}')
-            return None
-        part = self._parts.get(stamp_ns)
-        if part is None:
-            part = self._parts[stamp_ns] = _Partial()
-            if len(self._parts) > self.max_pending:
-                oldest = min(self._parts)
-                self.stats.drop(
-                    f'native: incomplete frame (no {self._parts.pop(oldest).missing()})')
-        return part
+            return True
+        return False
+
+    def _drop(self, stamp_ns: int, part: _Partial) -> None:
+        self.stats.drop(f'native: incomplete frame (no {part.missing(stamp_ns in self._poses)})')
+        self._poses.pop(stamp_ns, None)
 
     def _emit(self, stamp_ns: int) -> list[StereoFrame]:
-        part = self._parts.get(int(stamp_ns))
-        if part is None or not part.complete():
+        part = self._parts.get(stamp_ns)
+        pose = self._poses.get(stamp_ns)
+        if part is None or part.left is None or part.right is None or pose is None:
             return []
         for older in sorted(s for s in self._parts if s < stamp_ns):
-            self.stats.drop(f'native: incomplete frame (no {self._parts.pop(older).missing()})')
+            self._drop(older, self._parts.pop(older))
+        for older in [s for s in self._poses if s < stamp_ns]:
+            del self._poses[older]  # a pose whose images never came: not a frame, not counted
         del self._parts[stamp_ns]
+        del self._poses[stamp_ns]
         self._last_out = stamp_ns
-        assert part.left is not None and part.right is not None and part.pose is not None
-        return [StereoFrame(stamp_ns, part.left, part.right, part.pose)]
+        return [StereoFrame(stamp_ns, part.left, part.right, pose)]

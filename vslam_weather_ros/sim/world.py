@@ -38,21 +38,24 @@ ZFAR_M = 5000.0
 SKY_FRACTION_OF_FAR = 0.35
 SKY_DEPTH_M = SKY_FRACTION_OF_FAR * ZFAR_M
 
-#: Road centre lines (NED x, y) of the paper's route, with the ~6 m turn radius of the car
-#: taken into account: each leg sits where the car ends up after its right turn.
+#: Road / corridor centre lines (NED x, y): the straight legs the simulator's car actually
+#: drives on the paper's step table (``simulator.route_legs_ned(drive_route(SimConfig(w)))``,
+#: rounded to 0.1 m; the car's turns end ~10 m past each target and drift ~1 deg, hence the
+#: skew).  test_route checks the drive stays within 3 m of these lines; re-measure if the car's
+#: dynamics change.  The last leg runs back onto the first one: the loop closes on one road.
 URBAN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = (
-    ((-8.0, 0.0), (121.0, 0.0)),
-    ((121.0, 0.0), (121.0, 118.0)),
-    ((121.0, 118.0), (-116.0, 118.0)),
-    ((-116.0, 118.0), (-116.0, 10.5)),
-    ((-116.0, 10.5), (8.0, 10.5)),
+    ((-12.0, 0.0), (125.3, 0.0)),
+    ((125.3, 0.0), (122.8, 121.7)),
+    ((122.8, 121.7), (-120.0, 124.9)),
+    ((-120.0, 124.9), (-122.1, 6.6)),
+    ((-122.1, 6.6), (15.4, 2.1)),
 )
 TERRAIN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = (
-    ((-10.0, 0.0), (121.0, 0.0)),
-    ((121.0, 0.0), (121.0, 118.0)),
-    ((121.0, 118.0), (-146.0, 118.0)),
-    ((-146.0, 118.0), (-146.0, -36.0)),
-    ((-146.0, -36.0), (20.0, -36.0)),
+    ((-12.0, 0.0), (124.6, -0.2)),
+    ((124.6, -0.2), (123.6, 122.9)),
+    ((123.6, 122.9), (-150.3, 122.6)),
+    ((-150.3, 122.6), (-152.8, -38.9)),
+    ((-152.8, -38.9), (14.7, -44.5)),
 )
 
 ROAD_WIDTH_M = 10.0
@@ -371,48 +374,71 @@ class _UrbanBuilder(_Builder):
                   collide=True).name = 'ground'
 
     def roads(self) -> None:
-        """Road boxes with markings, plus curbed sidewalks trimmed where roads cross."""
+        """Road boxes along each leg (any heading), plus curbed sidewalks cut where roads meet.
+
+        Each road box runs half a road width past both leg ends so the corners are paved
+        whatever the car's turn radius.  Sidewalk strips run along both sides and are cut,
+        by clipping their centre line against every road rectangle, where another road crosses.
+        """
         half = ROAD_WIDTH_M / 2.0
-        road_rects = []
+        roads: list[_OrientedRect] = []
         props = _road_material(self.weather)
-        for i, (a, b) in enumerate(self.legs):
+        for i, (a, b) in enumerate(self._road_segments()):
+            length = float(np.linalg.norm(b - a)) + ROAD_WIDTH_M
+            heading = math.atan2(b[1] - a[1], b[0] - a[0])
             centre = (a + b) / 2.0
-            horizontal = abs(b[0] - a[0]) > abs(b[1] - a[1])
-            length = float(np.abs(b - a).max()) + ROAD_WIDTH_M
-            hx, hy = (length / 2.0, half) if horizontal else (half, length / 2.0)
-            road_rects.append(_rect(centre[0], centre[1], hx, hy))
+            roads.append(_OrientedRect(centre, heading, length / 2.0, half))
             # Texture rows run along the road: the box's long axis must be its local y.  Each
             # leg has its own material so the 20 m texture repeats a whole number of times.
-            yaw = -math.pi / 2.0 if horizontal else 0.0
             material = self.material(f'road_leg{i}', 'road', texrepeat=(1.0, length / 20.0),
                                      **props)
-            g = self.geom('box', (half, length / 2.0, 0.01), (centre[0], centre[1], 0.01),
-                          material=material, quat=_yaw_quat(yaw))
+            # Legs overlap at the corners: each sits 3 mm above the previous (no z-fighting).
+            top = 0.02 + 0.003 * i
+            g = self.geom('box', (half, length / 2.0, top / 2.0),
+                          (centre[0], centre[1], top / 2.0), material=material, quat=_yaw_quat(heading - math.pi / 2.0))
             g.name = f'road{i}'
-        for r in road_rects:
-            self.occupied.add(r)
-        # Sidewalks: strips along both sides, minus any overlap with a road.
-        for a, b in self.legs:
-            horizontal = abs(b[0] - a[0]) > abs(b[1] - a[1])
-            lo = float(min(a[0], b[0]) if horizontal else min(a[1], b[1])) - half - \
-                SIDEWALK_WIDTH_M
-            hi = float(max(a[0], b[0]) if horizontal else max(a[1], b[1])) + half + \
-                SIDEWALK_WIDTH_M
+            self.occupied.add(roads[-1].bounds())
+        side_w = SIDEWALK_WIDTH_M
+        for a, b in self._road_segments():
+            length = float(np.linalg.norm(b - a))
+            u = (b - a) / length
+            n_left = np.array([-u[1], u[0]])
+            heading = math.atan2(u[1], u[0])
             for side in (-1.0, 1.0):
-                off = float(a[1] if horizontal else a[0]) + side * (half + SIDEWALK_WIDTH_M / 2)
-                for s0, s1 in _subtract_intervals((lo, hi), road_rects, horizontal, off,
-                                                  SIDEWALK_WIDTH_M / 2.0):
-                    if s1 - s0 < 1.0:
+                start = a + n_left * side * (half + side_w / 2.0)
+                pieces = [(-half - side_w, length + half + side_w)]
+                for road in roads:
+                    cut = road.clip_line(start, u, pad=side_w / 2.0)
+                    if cut is not None:
+                        pieces = _subtract(pieces, cut)
+                for s0, s1 in pieces:
+                    if s1 - s0 < 4.0:  # slivers left between crossing roads
                         continue
-                    c = (s0 + s1) / 2.0
-                    h = (s1 - s0) / 2.0
-                    if horizontal:
-                        pos, size = (c, off), (h, SIDEWALK_WIDTH_M / 2.0)
-                    else:
-                        pos, size = (off, c), (SIDEWALK_WIDTH_M / 2.0, h)
-                    self.geom('box', (size[0], size[1], CURB_HEIGHT_M / 2.0),
-                              (pos[0], pos[1], CURB_HEIGHT_M / 2.0), material='sidewalk')
-                    self.occupied.add(_rect(pos[0], pos[1], size[0], size[1]))
+                    c = start + u * (s0 + s1) / 2.0
+                    strip = _OrientedRect(c, heading, (s1 - s0) / 2.0, side_w / 2.0)
+                    self.geom('box', (strip.half_long, strip.half_wide, CURB_HEIGHT_M / 2.0),
+                              (c[0], c[1], CURB_HEIGHT_M / 2.0), material='sidewalk',
+                              quat=_yaw_quat(heading))
+                    self.occupied.add(strip.bounds())
+
+    def _road_segments(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The legs as paved: a last leg that runs back onto the first ends where it begins.
+
+        The route closes its loop on the first road (the car stops in its right lane); two
+        overlapping road boxes there would show two sets of lane markings.
+        """
+        segments = list(self.legs)
+        a, b = segments[-1]
+        first_a, first_b = segments[0]
+        u = (b - a) / np.linalg.norm(b - a)
+        first = _OrientedRect((first_a + first_b) / 2.0,
+                              math.atan2(*(first_b - first_a)[::-1]),
+                              float(np.linalg.norm(first_b - first_a)) / 2.0 + ROAD_WIDTH_M / 2,
+                              ROAD_WIDTH_M / 2.0)
+        cut = first.clip_line(a, u)
+        if cut is not None and 0.0 < cut[0] < np.linalg.norm(b - a):
+            segments[-1] = (a, a + u * max(cut[0] - ROAD_WIDTH_M / 2.0, 1.0))
+        return segments
 
     def _frontage(self, step: float):
         """(x, y, yaw_facing_road, side, leg) slots along both sides of every leg."""
@@ -586,29 +612,55 @@ class _UrbanBuilder(_Builder):
                               quat=_yaw_quat(rng.uniform(0, 6.28)))
 
 
-def _subtract_intervals(span, rects, horizontal: bool, off: float, half_w: float):
-    """Pieces of ``span`` along a strip at ``off`` that do not overlap any rect."""
-    pieces = [span]
-    for x0, y0, x1, y1 in rects:
-        if horizontal:
-            if not (y0 < off + half_w and y1 > off - half_w):
+@dataclass(frozen=True)
+class _OrientedRect:
+    """A rectangle on the ground: centre, heading of its long axis, half sizes."""
+
+    centre: np.ndarray
+    heading: float
+    half_long: float
+    half_wide: float
+
+    def axes(self) -> tuple[np.ndarray, np.ndarray]:
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return np.array([c, s]), np.array([-s, c])
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """Axis-aligned bounding box (x0, y0, x1, y1)."""
+        along, across = self.axes()
+        ext = np.abs(along) * self.half_long + np.abs(across) * self.half_wide
+        return (self.centre[0] - ext[0], self.centre[1] - ext[1],
+                self.centre[0] + ext[0], self.centre[1] + ext[1])
+
+    def clip_line(self, p0: np.ndarray, u: np.ndarray,
+                  pad: float = 0.0) -> tuple[float, float] | None:
+        """Interval of s where p0 + s u lies inside the rectangle grown by ``pad`` (slabs)."""
+        lo, hi = -np.inf, np.inf
+        rel = p0 - self.centre
+        for axis, half in zip(self.axes(), (self.half_long + pad, self.half_wide + pad)):
+            q0, dq = float(rel @ axis), float(u @ axis)
+            if abs(dq) < 1e-12:
+                if abs(q0) > half:
+                    return None
                 continue
-            cut = (x0, x1)
-        else:
-            if not (x0 < off + half_w and x1 > off - half_w):
-                continue
-            cut = (y0, y1)
-        nxt = []
-        for s0, s1 in pieces:
-            if cut[1] <= s0 or cut[0] >= s1:
-                nxt.append((s0, s1))
-                continue
-            if cut[0] > s0:
-                nxt.append((s0, cut[0]))
-            if cut[1] < s1:
-                nxt.append((cut[1], s1))
-        pieces = nxt
-    return pieces
+            t0, t1 = sorted(((-half - q0) / dq, (half - q0) / dq))
+            lo, hi = max(lo, t0), min(hi, t1)
+        return (lo, hi) if lo < hi else None
+
+
+def _subtract(pieces: list[tuple[float, float]],
+              cut: tuple[float, float]) -> list[tuple[float, float]]:
+    """Intervals ``pieces`` minus the interval ``cut``."""
+    out = []
+    for s0, s1 in pieces:
+        if cut[1] <= s0 or cut[0] >= s1:
+            out.append((s0, s1))
+            continue
+        if cut[0] > s0:
+            out.append((s0, cut[0]))
+        if cut[1] < s1:
+            out.append((cut[1], s1))
+    return out
 
 
 def _waves(x: np.ndarray, y: np.ndarray, lam: np.ndarray, ang: np.ndarray, phase: np.ndarray,

@@ -7,11 +7,11 @@ checked with independent readers (``mcap`` with CRC validation, rosbags, the nat
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from pathlib import Path
 import signal
 import subprocess
-from test.helpers import installed_executable, make_native_sequence, play_when_subscribed
+from test.helpers import (installed_executable, make_native_sequence, play_when_subscribed,
+                          running)
 import time
 from typing import Iterator
 
@@ -36,18 +36,6 @@ import yaml
 pytestmark = pytest.mark.dds
 STREAMS = (TOPICS.left_image, TOPICS.right_image, TOPICS.left_info, TOPICS.right_info,
            TOPICS.odom)
-
-
-@contextmanager
-def started(name: str, args: list[str], env: dict[str, str]) -> Iterator[subprocess.Popen]:
-    proc = subprocess.Popen([str(installed_executable(name)), *args], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.communicate(timeout=10)
 
 
 def _stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> tuple[int, str, str]:
@@ -95,7 +83,7 @@ def test_player_native_to_recorder_both(source: tuple[Path, Path], tmp_path: Pat
                                         ros_env: dict[str, str], ros_node: Node) -> None:
     seq_path, _ = source
     out = tmp_path / 'run1'
-    with started('recorder', ['--out', str(out), '--format', 'both'], ros_env) as rec:
+    with running('recorder', ['--out', str(out), '--format', 'both'], ros_env) as rec:
         _play(['--path', str(seq_path)], ros_env, ros_node)
         _wait_drained()
         code, stdout, stderr = _stop(rec)
@@ -129,7 +117,7 @@ def test_player_bag_to_recorder_keeps_bytes(source: tuple[Path, Path], tmp_path:
     """Bag -> player (no decode) -> DDS -> recorder (raw) -> bag: the same serialized bytes."""
     _, bag = source
     out = tmp_path / 'run2'
-    with started('recorder', ['--out', str(out), '--compression', 'zstd'], ros_env) as rec:
+    with running('recorder', ['--out', str(out), '--compression', 'zstd'], ros_env) as rec:
         _play(['--path', str(bag)], ros_env, ros_node)
         _wait_drained()
         code, stdout, stderr = _stop(rec, signal.SIGTERM)
@@ -174,7 +162,7 @@ def test_best_effort_publisher_recorded_and_sigkill_leaves_readable_data(
     args = ['--out', str(out), '--format', 'both', '--chunk-kib', '64', '--flush-interval',
             '0.2', '--topics', ','.join(pubs)]
     stamps_sent = [1_000_000_000 + i * 33_000_000 for i in range(40)]
-    with started('recorder', args, ros_env) as rec:
+    with running('recorder', args, ros_env) as rec:
         for pub in pubs.values():
             _wait_subscribed(pub)
         time.sleep(0.5)

@@ -186,7 +186,24 @@ class BagOptions:
             raise RecorderError(f'bag flush_interval_s {self.flush_interval_s} must be >= 0')
 
 
-class BagWriter:
+class _Output:
+    """Context-manager protocol of the writers: a clean exit closes, an exception aborts."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def abort(self) -> None:
+        raise NotImplementedError
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class BagWriter(_Output):
     """A rosbag2 MCAP directory being written; refuses to touch an existing path.
 
     Use as a context manager: a clean exit writes the summary and ``metadata.yaml``; an
@@ -232,13 +249,6 @@ class BagWriter:
 
     def __enter__(self) -> BagWriter:
         return self.open()
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
     @property
     def is_open(self) -> bool:
@@ -322,7 +332,7 @@ class BagWriter:
         return sum(self.counts.values())
 
 
-class SplitBagWriter:
+class SplitBagWriter(_Output):
     """A rosbag2 directory split into several ``.mcap`` files, like ``ros2 bag record -b/-d``.
 
     Part *k* is written as ``<bag>/<name>_<k>/<name>_<k>.mcap`` by a :class:`BagWriter`; when it
@@ -364,13 +374,6 @@ class SplitBagWriter:
 
     def __enter__(self) -> SplitBagWriter:
         return self.open()
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
     def _open_part(self) -> None:
         name = f'{self.path.name}_{len(self._parts)}'

@@ -395,11 +395,12 @@ class _UrbanBuilder(_Builder):
             # Legs overlap at the corners: each sits 3 mm above the previous (no z-fighting).
             top = 0.02 + 0.003 * i
             g = self.geom('box', (half, length / 2.0, top / 2.0),
-                          (centre[0], centre[1], top / 2.0), material=material, quat=_yaw_quat(heading - math.pi / 2.0))
+                          (centre[0], centre[1], top / 2.0), material=material,
+                          quat=_yaw_quat(heading - math.pi / 2.0))
             g.name = f'road{i}'
             self.occupied.add(roads[-1].bounds())
         side_w = SIDEWALK_WIDTH_M
-        for a, b in self._road_segments():
+        for own, (a, b) in enumerate(self._road_segments()):
             length = float(np.linalg.norm(b - a))
             u = (b - a) / length
             n_left = np.array([-u[1], u[0]])
@@ -407,7 +408,9 @@ class _UrbanBuilder(_Builder):
             for side in (-1.0, 1.0):
                 start = a + n_left * side * (half + side_w / 2.0)
                 pieces = [(-half - side_w, length + half + side_w)]
-                for road in roads:
+                for other, road in enumerate(roads):
+                    if other == own:
+                        continue
                     cut = road.clip_line(start, u, pad=side_w / 2.0)
                     if cut is not None:
                         pieces = _subtract(pieces, cut)

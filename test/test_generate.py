@@ -69,6 +69,14 @@ def test_same_id_and_seed_give_identical_bytes(urban: Path, tmp_path: Path) -> N
     assert _files(again.path) == _files(urban)
 
 
+def test_weather_sequences_are_deterministic_too(tmp_path: Path) -> None:
+    spec = parse_sequence_id('urban_rain_50')  # particles + road wetness + haze
+    options = GenerationOptions(rig=StereoRig.paper(160, 120), max_frames=3)
+    a = generate_sequence(spec, tmp_path / 'a', options, progress=False)
+    b = generate_sequence(spec, tmp_path / 'b', options, progress=False)
+    assert _files(a.path) == _files(b.path)
+
+
 def test_weather_changes_pixels_only(urban: Path, tmp_path: Path) -> None:
     fog = generate_sequence(parse_sequence_id('urban_fog_75'), tmp_path, SMALL, progress=False)
     assert (fog.path / 'airsim_rec.txt').read_bytes() == (urban / 'airsim_rec.txt').read_bytes()

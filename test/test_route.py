@@ -203,3 +203,20 @@ def test_the_worlds_roads_and_corridors_lie_under_the_driven_route(world: str) -
     assert off.max() < 3.0, (
         f'{world}: the car drives up to {off.max():.1f} m off the laid-out centre lines; '
         f'the driven legs are {route_legs_ned(result)}')
+
+
+@pytest.mark.parametrize('world, seq_ids', [
+    ('urban', ['urban_snow_100', 'urban_rain_100', 'urban_leaves_100', 'urban_dust_100']),
+    ('terrain', ['terrain_fog_100', 'terrain_snow']),
+])
+def test_every_weather_of_a_world_drives_the_same_poses(world: str, seq_ids: list[str]) -> None:
+    """Real worlds: road cover changes the road texture, never the physics of the drive."""
+    from vslam_weather_ros.catalog import parse_sequence_id
+
+    base = drive_route(SimConfig(world, max_frames=90))
+    for seq_id in seq_ids:
+        other = drive_route(SimConfig(world, max_frames=90,
+                                      weather=parse_sequence_id(seq_id).weather))
+        assert np.array_equal(other.positions_ned, base.positions_ned), seq_id
+        assert np.array_equal(other.quats_wxyz, base.quats_wxyz), seq_id
+        assert np.array_equal(other.stamps_ns, base.stamps_ns), seq_id

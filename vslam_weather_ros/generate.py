@@ -211,9 +211,10 @@ def shard_specs(specs: Sequence[SequenceSpec], shard: tuple[int, int] | None
     return [spec for i, spec in enumerate(specs) if i % n == k]
 
 
-def _worker(spec: SequenceSpec, out_dir: str, options: GenerationOptions,
+def _worker(spec: SequenceSpec, out_dir: str, options: GenerationOptions, progress: bool,
             position: int) -> GenerationResult:
-    return generate_sequence(spec, out_dir, options, progress=True, progress_position=position)
+    return generate_sequence(spec, out_dir, options, progress=progress,
+                             progress_position=position)
 
 
 @dataclass(frozen=True)
@@ -259,7 +260,7 @@ def generate_many(specs: Sequence[SequenceSpec], out_dir: str | os.PathLike[str]
     # spawn: a fresh interpreter per worker, no GL/EGL state inherited from the parent.
     context = multiprocessing.get_context('spawn')
     with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=context) as pool:
-        futures = {pool.submit(_worker, spec, str(out_dir), opts, i % jobs): spec
+        futures = {pool.submit(_worker, spec, str(out_dir), opts, progress, i % jobs): spec
                    for i, spec in enumerate(specs)}
         for fut in as_completed(futures):
             spec = futures[fut]

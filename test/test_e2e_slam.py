@@ -13,13 +13,13 @@ import os
 from pathlib import Path
 import signal
 import subprocess
+from test.helpers import installed_executable
+from test.test_stereo_vo import corridor_drive, render, RIG
 import time
 
 import numpy as np
 import pytest
 
-from test.helpers import installed_executable
-from test.test_stereo_vo import corridor_drive, render, RIG
 from vslam_weather_ros.evaluation import evaluate, load_trajectory
 from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter
 from vslam_weather_ros.frames import base_flu_to_body_ned, Pose

@@ -7,12 +7,12 @@ import json
 from pathlib import Path
 import shutil
 import subprocess
+from test.helpers import installed_executable
+from test.test_metrics import make_est, make_gt
 
 import numpy as np
 import pytest
 
-from test.helpers import installed_executable
-from test.test_metrics import make_est, make_gt
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.cli import evaluate as cli
 from vslam_weather_ros.evaluation import evaluate, load_trajectory, Trajectory
@@ -47,7 +47,7 @@ def write_bag(path: Path, traj: Trajectory, *, topic: str = '/vo/odom',
         for stamp, p, q in zip(traj.stamps_ns, traj.positions_m, traj.quats_wxyz):
             header = t['std_msgs/msg/Header'](
                 stamp=t['builtin_interfaces/msg/Time'](sec=int(stamp) // 10**9,
-                                                        nanosec=int(stamp) % 10**9),
+                                                       nanosec=int(stamp) % 10**9),
                 frame_id='map')
             pose = t['geometry_msgs/msg/Pose'](
                 position=t['geometry_msgs/msg/Point'](x=p[0], y=p[1], z=p[2]),
@@ -152,7 +152,7 @@ def test_cli_resolves_sequence_id_under_data_root(shared: dict, tmp_path: Path) 
 
 
 def test_installed_executable_and_bad_inputs(shared: dict, tmp_path: Path,
-                                            ros_env: dict[str, str]) -> None:
+                                             ros_env: dict[str, str]) -> None:
     exe = str(installed_executable('evaluate'))
     bag = write_bag(tmp_path / 'two', shared['est'], extra_topic='/other/odom')
     ok = subprocess.run([exe, '--gt', str(shared['native']), '--est', str(bag), '--topic',
@@ -178,7 +178,8 @@ def test_installed_executable_and_bad_inputs(shared: dict, tmp_path: Path,
     ]
     bad_tum = tmp_path / 'bad.txt'
     bad_tum.write_text('0.0 1 2 3 0 0 0 1\n0.03 1 2 3 0 0\n')
-    cases.append((('--gt', str(shared['native']), '--est', str(bad_tum)), 1, 'bad.txt:2: expected'))
+    cases.append((('--gt', str(shared['native']), '--est', str(bad_tum)), 1,
+                  'bad.txt:2: expected'))
     for args, code, message in cases:
         res = fails(*args)
         assert res.returncode == code, (args, res.stderr)

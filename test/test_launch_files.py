@@ -16,9 +16,8 @@ from pathlib import Path
 import re
 
 import pytest
-import yaml
-
 from vslam_weather_ros.topics import TOPICS
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_DIR = ROOT / 'launch'

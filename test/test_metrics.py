@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from vslam_weather_ros.errors import EvaluationError
-from vslam_weather_ros.evaluation import associate, EvaluationConfig, evaluate, Trajectory
+from vslam_weather_ros.evaluation import associate, evaluate, EvaluationConfig, Trajectory
 from vslam_weather_ros.evaluation.metrics import rotation_angle_deg, umeyama
 from vslam_weather_ros.frames import matrix_to_quat, quat_to_matrix
 
@@ -49,8 +49,8 @@ def make_est(gt: Trajectory, *, offset_ns: int = 0, drop: tuple[slice, ...] = ()
     T = gt.matrices()  # noqa: N806
     n = len(gt)
     frame = np.eye(4)
-    frame[:3, :3] = _rot_z(0.7) @ quat_to_matrix(np.array([0.99, 0.05, -0.03, 0.0]) /
-                                                np.linalg.norm([0.99, 0.05, -0.03, 0.0]))
+    tilt = np.array([0.99, 0.05, -0.03, 0.0])
+    frame[:3, :3] = _rot_z(0.7) @ quat_to_matrix(tilt / np.linalg.norm(tilt))
     frame[:3, 3] = [5.0, -3.0, 0.4]
     out = np.empty_like(T)
     for i in range(n):

@@ -14,7 +14,7 @@ import sys
 from typing import Sequence
 
 from vslam_weather_ros.errors import EvaluationError, VslamWeatherError
-from vslam_weather_ros.evaluation.metrics import EvaluationConfig, EvaluationResult, evaluate
+from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig, EvaluationResult
 from vslam_weather_ros.evaluation.report import format_summary, write_report
 from vslam_weather_ros.evaluation.trajectory import load_trajectory, read_bag, Trajectory
 from vslam_weather_ros.topics import TOPICS
@@ -46,7 +46,7 @@ def cli_argv(argv: Sequence[str] | None) -> list[str]:
 
 def load_ground_truth(spec: str, *, data_root: str | None = None,
                       topic: str = TOPICS.odom) -> Trajectory:
-    """``spec`` is a path (native folder, bag, TUM/CSV file) or a catalog id under the data root."""
+    """``spec`` is a path (native folder, bag, TUM/CSV file) or an id under the data root."""
     path = Path(spec)
     if path.exists():
         if path.is_dir() and (path / 'metadata.yaml').is_file() or path.suffix == '.mcap':
@@ -89,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--sim3', action='store_true',
                         help='ATE with Sim(3) (scale-correcting) alignment, e.g. for monocular')
     parser.add_argument('--crop', action='store_true',
-                        help='score only the ground truth within the estimate\'s time span')
+                        help="score only the ground truth within the estimate's time span")
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
     return parser
 
@@ -122,7 +122,8 @@ def run(args: argparse.Namespace, config: EvaluationConfig) -> EvaluateRun:
     result = evaluate(gt, est, config)
     files: dict[str, Path] = {}
     if args.out is not None:
-        files = write_report(args.out, result, title=f'{Path(args.gt).name} vs {Path(args.est).name}',
+        title = f'{Path(args.gt).name} vs {Path(args.est).name}'
+        files = write_report(args.out, result, title=title,
                              extra={'ground_truth': args.gt, 'estimate': str(args.est)},
                              plots=not args.no_plots)
     return EvaluateRun(result, files)

@@ -6,8 +6,8 @@ are defined in :mod:`vslam_weather_ros.evaluation.metrics` and documented in doc
 
 from __future__ import annotations
 
-from vslam_weather_ros.evaluation.associate import Association, associate
-from vslam_weather_ros.evaluation.metrics import EvaluationConfig, EvaluationResult, evaluate
+from vslam_weather_ros.evaluation.associate import associate, Association
+from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig, EvaluationResult
 from vslam_weather_ros.evaluation.trajectory import load_trajectory, Trajectory
 
 __all__ = ['Association', 'associate', 'EvaluationConfig', 'EvaluationResult', 'evaluate',

@@ -256,7 +256,7 @@ def evaluate(gt: Trajectory, est: Trajectory,
         hi = est.stamps_ns[-1] + config.offset_ns + config.tolerance_ns
         inside = np.nonzero((gt.stamps_ns >= lo) & (gt.stamps_ns <= hi))[0]
         if len(inside) == 0:
-            raise EvaluationError('ground truth has no frame inside the estimate\'s time span')
+            raise EvaluationError("ground truth has no frame inside the estimate's time span")
         gt = gt.subset(inside)
     assoc: Association = associate(gt, est, tolerance_ns=config.tolerance_ns,
                                    offset_ns=config.offset_ns)

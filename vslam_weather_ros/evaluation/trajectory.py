@@ -205,7 +205,8 @@ class TumWriter:
         self._file = self._tmp.open('w')
         self._file.write('# timestamp tx ty tz qx qy qz qw\n')
 
-    def write(self, stamp_ns: int, position_m: Iterable[float], quat_wxyz: Iterable[float]) -> None:
+    def write(self, stamp_ns: int, position_m: Iterable[float],
+              quat_wxyz: Iterable[float]) -> None:
         p = list(position_m)
         q = list(quat_wxyz)
         self._file.write(f'{ns_to_seconds_text(stamp_ns)} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} '

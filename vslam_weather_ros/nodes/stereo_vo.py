@@ -101,10 +101,10 @@ class StereoVoNode(Node):
                                      lambda msg, c=cam: self._on_image(c, msg), profile)
             self.create_subscription(CameraInfo, TOPICS.info(cam),
                                      lambda msg, c=cam: self._on_info(c, msg), profile)
+        tum = f', TUM -> {self.config.tum_path}' if self._tum else ''
         self.get_logger().info(
             f'waiting for {TOPICS.left_image} + {TOPICS.right_image} (+ camera_info); '
-            f'publishing {VO_ODOM_TOPIC}' + (f', TUM -> {self.config.tum_path}'
-                                              if self._tum else ''))
+            f'publishing {VO_ODOM_TOPIC}{tum}')
 
     def _rig(self) -> Optional[StereoRig]:
         if 'left' not in self._info or 'right' not in self._info:
@@ -184,11 +184,12 @@ class StereoVoNode(Node):
         if self._tum is not None:
             self._tum.close()
         stats = self._vo.stats.as_dict() if self._vo else {'frames': 0}
-        self.get_logger().info(
+        # print, not the logger: after Ctrl-C the context (and /rosout) is already gone.
+        print(
             f'stereo_vo done: {stats.get("frames", 0)} pairs, {self.published} poses published, '
             f'{stats.get("lost", 0)} lost, {stats.get("keyframes", 0)} keyframes, '
             f'{stats.get("ms_per_frame", 0.0):.1f} ms/pair, {self.dropped_unpaired} unpaired '
-            f'images dropped, {self.dropped_late} pairs completed too late')
+            f'images dropped, {self.dropped_late} pairs completed too late', flush=True)
         super().destroy_node()
 
 

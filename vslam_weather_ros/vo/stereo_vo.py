@@ -161,7 +161,7 @@ def _se3(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
 
 
 class StereoVO:
-    """Feed stereo pairs in time order with :meth:`process`; same object offline and in the node."""
+    """Feed stereo pairs in time order to :meth:`process`; used offline and in the node."""
 
     def __init__(self, rig: StereoRig, config: StereoVoConfig | None = None) -> None:
         self.rig = rig
@@ -181,7 +181,8 @@ class StereoVO:
                          criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
 
     # ---------------------------------------------------------------------------------------
-    def process(self, stamp_ns: int, left_rgb: np.ndarray, right_rgb: np.ndarray) -> VoFrameResult:
+    def process(self, stamp_ns: int, left_rgb: np.ndarray,
+                right_rgb: np.ndarray) -> VoFrameResult:
         start = time.perf_counter()
         shape = (self.rig.height, self.rig.width)
         if left_rgb.shape[:2] != shape or right_rgb.shape[:2] != shape:

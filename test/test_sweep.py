@@ -1,0 +1,116 @@
+"""A short weather sweep end to end: generate (real MuJoCo) -> VO -> evaluate -> Table 3 report.
+
+One sweep over three ids (urban clear and heavy fog, terrain clear) with the builtin VO, then
+the same data through an external SLAM command (our ``stereo_vo`` node over DDS), and the bad
+inputs.  Sequences are tiny (30 frames at 320x240) to keep this under a minute on two cores.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+import subprocess
+from test.helpers import installed_executable
+
+import pytest
+
+from vslam_weather_ros.cli import sweep
+from vslam_weather_ros.evaluation.table import markdown_table, PAPER_TABLE3, SweepRow
+
+pytestmark = pytest.mark.slow
+
+IDS = ('urban_default', 'urban_fog_100', 'terrain_default')
+SMALL = ['--max-frames', '30', '--width', '320', '--height', '240', '--no-progress']
+
+
+@pytest.fixture(scope='module')
+def builtin_sweep(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp('sweep')
+    data, out = root / 'data', root / 'report'
+    code = sweep.main(['--seqs', ','.join(IDS), '--data-root', str(data), '--out', str(out),
+                       *SMALL])
+    assert code == 0
+    return {'data': data, 'out': out}
+
+
+def test_generates_missing_sequences_and_writes_the_report(builtin_sweep: dict) -> None:
+    data, out = builtin_sweep['data'], builtin_sweep['out']
+    for seq_id in IDS:
+        assert (data / seq_id / 'airsim_rec.txt').is_file()
+        metrics = json.loads((out / seq_id / 'metrics.json').read_text())
+        assert metrics['gt_frames'] == 30
+        assert (out / seq_id / 'estimate.txt').is_file()
+    rows = list(csv.DictReader((out / 'sweep.csv').open()))
+    assert [r['sequence_id'] for r in rows] == ['urban_default', 'terrain_default',
+                                                'urban_fog_100']
+    by_id = {r['sequence_id']: r for r in rows}
+    assert by_id['urban_default']['status'] == 'ok'
+    assert float(by_id['urban_default']['paper_metric_m']) < 0.05 * float(
+        by_id['urban_default']['path_m'])
+    assert float(by_id['urban_fog_100']['paper_orbslam3_m']) == PAPER_TABLE3['urban_fog_100']
+    md = (out / 'sweep.md').read_text()
+    assert '| weather (levels) | urban | terrain |' in md
+    assert '| default |' in md and '| fog (100 %) |' in md
+    assert (out / 'sweep.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert json.loads((out / 'sweep.json').read_text())['slam'] == 'builtin'
+
+
+def test_reuses_sequences_and_refuses_to_overwrite_a_report(builtin_sweep: dict,
+                                                            tmp_path: Path) -> None:
+    data, out = builtin_sweep['data'], builtin_sweep['out']
+    stamp = (data / 'urban_default' / 'airsim_rec.txt').stat().st_mtime_ns
+    before = (out / 'sweep.md').read_text()
+    res = subprocess.run([str(installed_executable('sweep')), '--seqs', 'urban_default',
+                          '--data-root', str(data), '--out', str(out), *SMALL],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1 and 'sweep.md exists' in res.stderr, res.stderr
+    assert (out / 'sweep.md').read_text() == before
+    again = tmp_path / 'again'
+    assert sweep.main(['--seqs', 'urban_default', '--data-root', str(data), '--out', str(again),
+                       *SMALL]) == 0
+    assert (data / 'urban_default' / 'airsim_rec.txt').stat().st_mtime_ns == stamp
+    first = json.loads((out / 'urban_default' / 'metrics.json').read_text())
+    second = json.loads((again / 'urban_default' / 'metrics.json').read_text())
+    assert first['paper_mean_error_m'] == second['paper_mean_error_m']  # deterministic
+
+
+@pytest.mark.dds
+def test_external_slam_command_over_dds(builtin_sweep: dict, tmp_path: Path,
+                                        ros_env: dict[str, str]) -> None:
+    """Any SLAM command plugs in; here our own node, played to over DDS and recorded."""
+    out = tmp_path / 'ext'
+    cmd = [str(installed_executable('sweep')), '--seqs', 'urban_default', '--data-root',
+           str(builtin_sweep['data']), '--out', str(out), '--slam',
+           str(installed_executable('stereo_vo')), '--rate', '0.5', *SMALL]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=ros_env, timeout=240)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    (row,) = list(csv.DictReader((out / 'sweep.csv').open()))
+    assert float(row['coverage']) >= 0.9, row
+    assert (out / 'urban_default' / 'estimate_bag' / 'metadata.yaml').is_file()
+    offline = json.loads((builtin_sweep['out'] / 'urban_default' / 'metrics.json').read_text())
+    # Same VO code, same frames: over DDS it scores like offline (up to the frames it got).
+    assert float(row['paper_metric_m']) < 2 * offline['paper_mean_error_m'] + 0.05
+
+
+def test_table_cells_mark_lost_and_partial() -> None:
+    rows = [SweepRow('urban_fog_25', 1.234, coverage=1.0, frames=10, matched=10),
+            SweepRow('urban_fog_50', 2.5, coverage=0.8, frames=10, matched=8),
+            SweepRow('urban_fog_75', None, frames=10, note='no pose at all'),
+            SweepRow('terrain_fog_75', 9.0, coverage=1.0)]
+    md = markdown_table(rows)
+    assert '| fog (25/50/75 %) | 1.23 / 2.50* / lost | 9.00 | 2.05 / 1.70 / 1.54 | 106.38 |' in md
+
+
+def test_bad_arguments(tmp_path: Path) -> None:
+    exe = str(installed_executable('sweep'))
+    cases = [(['--seqs', 'urban_fog_30'], 1, "'urban_fog_30' is not in the catalog"),
+             (['--seqs', 'urban_default', '--max-frames', '2'], 2, '--max-frames'),
+             (['--seqs', 'urban_default', '--slam', ''], 2, '--slam'),
+             ([], 2, '--seqs')]
+    for args, code, message in cases:
+        res = subprocess.run([exe, *args, '--out', str(tmp_path / 'r'), '--data-root',
+                              str(tmp_path / 'd')], capture_output=True, text=True, timeout=60)
+        assert res.returncode == code, (args, res.stderr)
+        assert message in res.stderr, (args, res.stderr)
+    assert not (tmp_path / 'd').exists()

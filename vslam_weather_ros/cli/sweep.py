@@ -1,0 +1,349 @@
+"""``ros2 run vslam_weather_ros sweep --seqs urban_default,urban_fog_100 [--slam builtin|CMD]``.
+
+For each sequence: generate it under the data root if it is missing, run a SLAM on it, score it
+with the paper's metric (and the others), then write a Table-3-shaped report: ``sweep.md``,
+``sweep.csv``, ``sweep.png`` (error per weather, urban and terrain side by side) plus one folder
+per sequence with the estimate and its evaluation report.
+
+``--slam builtin`` runs the baseline stereo VO offline (same code as the ``stereo_vo`` node, no
+DDS: fast and deterministic).  ``--slam 'CMD ...'`` starts that command as the SLAM node, plays
+the sequence to it over DDS with the ``player``, records its pose topic (``--slam-topic``,
+Odometry or PoseStamped) with the ``recorder`` and scores the bag: any ROS 2 stereo SLAM that
+reads ``/stereo/{left,right}/{image_raw,camera_info}`` plugs in this way (use ``--ros-args -r``
+in CMD to remap its own topic names).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+import json
+import os
+from pathlib import Path
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from typing import Sequence
+
+from vslam_weather_ros.catalog import expand_ids, SequenceSpec
+from vslam_weather_ros.cli.evaluate import cli_argv
+from vslam_weather_ros.errors import (
+    EvaluationError, ParameterError, SequenceError, VslamWeatherError)
+from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
+from vslam_weather_ros.evaluation.report import write_report
+from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
+from vslam_weather_ros.evaluation.trajectory import (
+    read_bag, read_native_ground_truth, Trajectory, write_tum)
+
+PROG = 'sweep'
+REPORT_FILES = ('sweep.md', 'sweep.csv', 'sweep.png', 'sweep.json')
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """Everything a sweep needs; ``slam`` is ``'builtin'`` or a command line."""
+
+    specs: tuple[SequenceSpec, ...]
+    out: Path
+    slam: str = 'builtin'
+    slam_topic: str = '/vo/odom'
+    slam_type: str = 'nav_msgs/msg/Odometry'
+    max_frames: int | None = None
+    data_root: str | None = None
+    width: int = 800
+    height: int = 600
+    seed: int = 0
+    rate: float = 1.0
+    vo_params: str | None = None
+    settle_s: float = 3.0
+    discovery_timeout_s: float = 30.0
+    overwrite: bool = False
+    progress: bool = True
+
+
+# --------------------------------------------------------------------------- sequences
+
+def ensure_sequence(spec: SequenceSpec, options: SweepOptions) -> Path:
+    """The sequence's native folder under the data root, generated first when it is missing."""
+    from vslam_weather_ros.paths import data_root, locate
+
+    root = data_root(options.data_root)
+    located = locate(spec.id, root)
+    if located is not None:
+        if located.kind != 'native':
+            raise SequenceError(
+                f'{located.path}: the sweep needs a native sequence folder; convert the bag '
+                f'with `ros2 run vslam_weather_ros export` or remove it to regenerate')
+        return located.path
+    from vslam_weather_ros.camera import StereoRig
+    from vslam_weather_ros.generate import GenerationOptions, generate_sequence
+
+    gen = GenerationOptions(seed=options.seed, rig=StereoRig.paper(options.width, options.height),
+                            max_frames=options.max_frames)
+    return generate_sequence(spec, root, gen, progress=options.progress).path
+
+
+def ground_truth(path: Path, max_frames: int | None) -> Trajectory:
+    gt = read_native_ground_truth(path)
+    if max_frames is not None and len(gt) > max_frames:
+        gt = gt.subset(range(max_frames))
+    return gt
+
+
+# --------------------------------------------------------------------------- SLAM runners
+
+def run_builtin(path: Path, options: SweepOptions) -> tuple[Trajectory | None, dict]:
+    from vslam_weather_ros.vo.stereo_vo import run_sequence, StereoVoConfig
+
+    config = _load_vo_config(options.vo_params) if options.vo_params else StereoVoConfig()
+    run = run_sequence(str(path), config, max_frames=options.max_frames)
+    traj = run.trajectory()
+    return (traj if len(traj) else None), run.stats
+
+
+def _load_vo_config(path: str):  # noqa: ANN202 - StereoVoConfig
+    """VO parameters from a ``config/stereo_vo.yaml``-style file (node-only keys ignored)."""
+    import yaml
+
+    from vslam_weather_ros.vo.stereo_vo import StereoVoConfig
+
+    try:
+        params = dict(yaml.safe_load(Path(path).read_text())['stereo_vo']['ros__parameters'])
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
+        raise ParameterError(f'--vo-params {path}: need a stereo_vo.yaml-style file '
+                             f'(stereo_vo: ros__parameters: ...): {err}') from err
+    names = set(StereoVoConfig.__dataclass_fields__)
+    return StereoVoConfig.from_mapping({k: v for k, v in params.items() if k in names})
+
+
+def _executable(name: str) -> str:
+    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
+
+    try:
+        prefix = Path(get_package_prefix('vslam_weather_ros'))
+    except PackageNotFoundError as err:
+        raise ParameterError('vslam_weather_ros is not in the ament index: source '
+                             'install/setup.bash (or scripts/env.sh) first') from err
+    return str(prefix / 'lib' / 'vslam_weather_ros' / name)
+
+
+def _stop(proc: subprocess.Popen, timeout_s: float) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _wait_for_line(log: Path, text: str, procs: Sequence[subprocess.Popen],
+                   timeout_s: float) -> None:
+    """Block until ``text`` appears in ``log`` (the recorder has subscribed), or fail.
+
+    The recorder subscribes only once it sees the SLAM's publisher; playing before that would
+    lose the first poses (they would count as a tracking gap that is not the SLAM's fault).
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if log.is_file() and text in log.read_text(errors='replace'):
+            return
+        for proc in procs:
+            if proc.poll() is not None:
+                raise ParameterError(f'{proc.args[0]} exited with code {proc.returncode} '
+                                     f'before playback (see {log.parent})')
+        time.sleep(0.1)
+    raise ParameterError(f'no publisher on the SLAM topic after {timeout_s:g} s ({text!r} '
+                         f'not in {log}); check --slam-topic/--slam-type')
+
+
+def run_external(path: Path, work_dir: Path, options: SweepOptions,
+                 rate_hz: float) -> tuple[Trajectory | None, dict]:
+    """Play ``path`` to the SLAM command over DDS and record its pose topic into a bag."""
+    try:
+        cmd = shlex.split(options.slam)
+    except ValueError as err:
+        raise ParameterError(f'--slam {options.slam!r}: {err}') from err
+    bag = work_dir / 'estimate_bag'
+    logs = {name: (work_dir / f'{name}.log').open('w') for name in ('slam', 'recorder')}
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    procs: list[subprocess.Popen] = []
+    try:
+        recorder = subprocess.Popen(
+            [_executable('recorder'), '--out', str(bag), '--format', 'mcap', '--topics',
+             f'{options.slam_topic}:{options.slam_type}'], stdout=logs['recorder'],
+            stderr=subprocess.STDOUT, env=env)
+        procs.append(recorder)
+        try:
+            slam = subprocess.Popen(cmd, stdout=logs['slam'], stderr=subprocess.STDOUT, env=env)
+        except OSError as err:
+            raise ParameterError(f'--slam {options.slam!r}: cannot start: {err}') from err
+        procs.append(slam)
+        _wait_for_line(work_dir / 'recorder.log', f'subscribed {options.slam_topic}',
+                       [recorder, slam], timeout_s=options.discovery_timeout_s)
+        player_cmd = [_executable('player'), '--path', str(path), '--rate', str(options.rate),
+                      '--wait-for-subscribers', '1']
+        if options.max_frames is not None:
+            player_cmd += ['--duration', f'{(options.max_frames - 0.5) / rate_hz:.6f}']
+        player = subprocess.run(player_cmd, capture_output=True, text=True, env=env)
+        if player.returncode != 0:
+            raise SequenceError(f'player failed on {path}: '
+                                f'{(player.stderr or player.stdout).strip().splitlines()[-1:]}')
+        time.sleep(options.settle_s)  # let the SLAM finish the frames it has queued
+        if slam.poll() is not None:
+            note = f'SLAM command exited early with code {slam.returncode}'
+        else:
+            note = ''
+        _stop(slam, 20.0)
+        _stop(recorder, 30.0)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        for log in logs.values():
+            log.close()
+    try:
+        traj = read_bag(bag, options.slam_topic)
+    except EvaluationError as err:
+        return None, {'note': f'{note} no poses recorded: {err}'.strip()}
+    return traj, {'note': note} if note else {}
+
+
+# --------------------------------------------------------------------------- the sweep
+
+@dataclass(frozen=True)
+class SweepResult:
+    rows: tuple[SweepRow, ...]
+    files: dict[str, Path]
+
+
+def _row(spec: SequenceSpec, gt: Trajectory, est: Trajectory | None, seq_dir: Path,
+         note: str) -> SweepRow:
+    if est is None:
+        return SweepRow(spec.id, None, frames=len(gt), note=note or 'no pose at all')
+    write_tum(seq_dir / 'estimate.txt', est)
+    try:
+        res = evaluate(gt, est, EvaluationConfig())
+    except EvaluationError as err:
+        return SweepRow(spec.id, None, frames=len(gt), note=str(err))
+    write_report(seq_dir, res, title=spec.id, extra={'sequence_id': spec.id, 'note': note})
+    return SweepRow(spec.id, res.paper_error_m, res.final_error_m, res.drift_m_per_100m,
+                    res.ate_m.rmse, res.coverage, res.gt_frames, res.matched, res.path_length_m,
+                    note)
+
+
+def run_sweep(options: SweepOptions) -> SweepResult:
+    out = options.out
+    existing = [out / name for name in REPORT_FILES if (out / name).exists()]
+    if existing and not options.overwrite:
+        raise EvaluationError(f'{existing[0]} exists; choose another --out or pass --overwrite')
+    out.mkdir(parents=True, exist_ok=True)
+    from tqdm import tqdm
+
+    rows: list[SweepRow] = []
+    bar = tqdm(options.specs, desc='sweep', unit='seq', disable=not options.progress)
+    for spec in bar:
+        bar.set_postfix_str(spec.id)
+        path = ensure_sequence(spec, options)
+        gt = ground_truth(path, options.max_frames)
+        seq_dir = out / spec.id
+        seq_dir.mkdir(parents=True, exist_ok=True)
+        if options.slam == 'builtin':
+            est, stats = run_builtin(path, options)
+            note = f'{stats.get("lost", 0)} frames lost' if stats.get('lost') else ''
+        else:
+            from vslam_weather_ros.formats.native import open_sequence
+
+            rate_hz = open_sequence(path).meta.rate_hz if (path / 'sequence.yaml').exists() \
+                else 30.0
+            est, stats = run_external(path, seq_dir, options, rate_hz)
+            note = stats.get('note', '')
+        rows.append(_row(spec, gt, est, seq_dir, note))
+        if options.progress:
+            r = rows[-1]
+            tqdm.write(f'{spec.id}: {r.cell()} m (coverage {100 * r.coverage:.0f} %, '
+                       f'{r.path_m:.1f} m)')
+    slam_name = 'baseline stereo VO' if options.slam == 'builtin' else options.slam
+    title = (f'Weather sweep, {slam_name}'
+             + (f', first {options.max_frames} frames' if options.max_frames else ''))
+    files = {
+        'markdown': out / 'sweep.md', 'csv': out / 'sweep.csv', 'chart': out / 'sweep.png',
+        'json': out / 'sweep.json'}
+    tmp = files['markdown'].with_name('.sweep.md.partial')
+    tmp.write_text(markdown_table(rows, title=title))
+    tmp.replace(files['markdown'])
+    write_csv(files['csv'], rows)
+    bar_chart(files['chart'], rows, title=title)
+    tmp = files['json'].with_name('.sweep.json.partial')
+    tmp.write_text(json.dumps({'title': title, 'slam': options.slam,
+                               'max_frames': options.max_frames,
+                               'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
+                                         'paper_metric_m': r.paper_metric_m,
+                                         'coverage': r.coverage, 'path_m': r.path_m,
+                                         'note': r.note} for r in rows]}, indent=2) + '\n')
+    tmp.replace(files['json'])
+    return SweepResult(tuple(rows), files)
+
+
+# --------------------------------------------------------------------------- CLI
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG, description='Run a SLAM over several weather sequences and write a '
+        'Table-3-shaped report (Markdown, CSV, bar chart).')
+    p.add_argument('--seqs', required=True, metavar='ID[,ID...]',
+                   help='comma-separated catalog ids, or all / urban / terrain')
+    p.add_argument('--slam', default='builtin', metavar='builtin|CMD',
+                   help='builtin = baseline VO offline; else a command that starts a ROS 2 '
+                   'SLAM node (played to over DDS)')
+    p.add_argument('--slam-topic', default='/vo/odom', help='pose topic of the SLAM command')
+    p.add_argument('--slam-type', default='nav_msgs/msg/Odometry',
+                   choices=('nav_msgs/msg/Odometry', 'geometry_msgs/msg/PoseStamped'),
+                   help='message type of --slam-topic')
+    p.add_argument('--max-frames', type=int, default=None, metavar='N',
+                   help='use (and generate) only the first N frames of each sequence')
+    p.add_argument('--out', type=Path, default=Path('sweep'), help='report folder')
+    p.add_argument('--data-root', default=None, help='where sequences are found/generated')
+    p.add_argument('--width', type=int, default=800, help='image width when generating')
+    p.add_argument('--height', type=int, default=600, help='image height when generating')
+    p.add_argument('--seed', type=int, default=0, help='world seed when generating')
+    p.add_argument('--rate', type=float, default=1.0,
+                   help='playback rate for a SLAM command (lower it if it cannot keep up)')
+    p.add_argument('--vo-params', default=None, metavar='YAML',
+                   help='stereo_vo.yaml-style parameters for the builtin VO')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing report')
+    p.add_argument('--no-progress', action='store_true', help='no progress bars')
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(cli_argv(argv))
+    if args.max_frames is not None and args.max_frames < 3:
+        parser.error(f'--max-frames {args.max_frames}: need at least 3 frames to score')
+    if args.rate <= 0:
+        parser.error(f'--rate {args.rate}: must be > 0 for a SLAM command')
+    if args.slam.strip() == '':
+        parser.error('--slam: give builtin or a command')
+    try:
+        options = SweepOptions(
+            specs=tuple(expand_ids(args.seqs)), out=args.out, slam=args.slam.strip(),
+            slam_topic=args.slam_topic, slam_type=args.slam_type, max_frames=args.max_frames,
+            data_root=args.data_root, width=args.width, height=args.height, seed=args.seed,
+            rate=args.rate, vo_params=args.vo_params, overwrite=args.overwrite,
+            progress=not args.no_progress)
+        result = run_sweep(options)
+    except VslamWeatherError as err:
+        print(f'{PROG}: error: {err}', file=sys.stderr, flush=True)
+        return 1
+    print(result.files['markdown'].read_text(), flush=True)
+    for kind, path in result.files.items():
+        print(f'wrote {kind}: {path}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

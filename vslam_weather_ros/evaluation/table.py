@@ -1,0 +1,197 @@
+"""The weather-sweep report in the shape of the paper's Table 3 (Markdown, CSV, bar chart).
+
+Rows are weather families (default, snow, rain, leaves, fog, dust), columns the two worlds; a
+cell lists the paper metric (mean start-anchored error, m) for each level present, ``/``
+separated as in the paper, ``lost`` where the SLAM gave too few poses to score, and a ``*``
+where it scored but lost track for part of the run.  The paper's ORB-SLAM3 numbers are kept
+beside ours for reference (same metric; our segments may be shorter: see ``path_m``).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+import math
+from pathlib import Path
+from typing import Sequence
+
+from vslam_weather_ros.catalog import FAMILIES, parse_sequence_id
+
+#: Podtikhov & Saveliev (2024), Table 3: ORB-SLAM3 stereo mean localisation error (m); None =
+#: tracking lost.  Keys are canonical catalog ids.
+PAPER_TABLE3: dict[str, float | None] = {
+    'urban_default': 1.71, 'terrain_default': 20.93,
+    'urban_snow': 2.38, 'urban_snow_25': 2.08, 'urban_snow_50': 1.22, 'urban_snow_75': 1.39,
+    'urban_snow_100': 2.13, 'terrain_snow': 357.86,
+    'urban_rain': 1.94, 'urban_rain_25': 1.76, 'urban_rain_50': 1.83, 'urban_rain_75': 1.91,
+    'urban_rain_100': 2.46, 'terrain_rain': 13.03,
+    'urban_leaves': 1.65, 'urban_leaves_25': 1.44, 'urban_leaves_50': 2.03,
+    'urban_leaves_75': 1.24, 'urban_leaves_100': 0.87, 'terrain_leaves': 49.37,
+    'urban_fog_25': 2.05, 'urban_fog_50': 1.70, 'urban_fog_75': 1.54, 'urban_fog_100': 3.76,
+    'terrain_fog_25': 17.3, 'terrain_fog_50': 78.15, 'terrain_fog_75': 106.38,
+    'terrain_fog_100': 140.83,
+    'urban_dust_25': 1.28, 'urban_dust_50': 1.84, 'urban_dust_75': 1.97, 'urban_dust_100': 2.68,
+    'terrain_dust_25': 18.73, 'terrain_dust_50': 29.67, 'terrain_dust_75': None,
+    'terrain_dust_100': None,
+}
+
+WORLD_ORDER = ('urban', 'terrain')
+CSV_FIELDS = ('sequence_id', 'world', 'family', 'level', 'status', 'paper_metric_m',
+              'final_error_m', 'drift_m_per_100m', 'ate_rmse_m', 'coverage', 'frames',
+              'matched', 'lost_frames', 'path_m', 'paper_orbslam3_m', 'note')
+
+
+@dataclass(frozen=True)
+class SweepRow:
+    """One sequence of a sweep. ``paper_metric_m`` is None when it could not be scored."""
+
+    sequence_id: str
+    paper_metric_m: float | None
+    final_error_m: float | None = None
+    drift_m_per_100m: float | None = None
+    ate_rmse_m: float | None = None
+    coverage: float = 0.0
+    frames: int = 0
+    matched: int = 0
+    path_m: float = 0.0
+    note: str = ''
+
+    @property
+    def spec(self):  # noqa: ANN201 - catalog.SequenceSpec
+        return parse_sequence_id(self.sequence_id)
+
+    @property
+    def status(self) -> str:
+        if self.paper_metric_m is None:
+            return 'lost'
+        return 'partial' if self.coverage < 1.0 else 'ok'
+
+    def cell(self) -> str:
+        if self.paper_metric_m is None:
+            return 'lost'
+        return f'{self.paper_metric_m:.2f}' + ('*' if self.coverage < 1.0 else '')
+
+
+def _level_label(family: str, level: int) -> str:
+    return family if family == 'default' else f'{family} {level}'
+
+
+def _sorted(rows: Sequence[SweepRow]) -> list[SweepRow]:
+    return sorted(rows, key=lambda r: (FAMILIES.index(r.spec.family), r.spec.level,
+                                       WORLD_ORDER.index(r.spec.world)))
+
+
+def markdown_table(rows: Sequence[SweepRow], *, title: str = '') -> str:
+    """Table 3 layout: families down, worlds across, levels joined by `` / ``."""
+    cells: dict[tuple[str, str], list[str]] = {}
+    paper: dict[tuple[str, str], list[str]] = {}
+    levels: dict[str, set[int]] = {}
+    for row in _sorted(rows):
+        spec = row.spec
+        key = (spec.family, spec.world)
+        cells.setdefault(key, []).append(row.cell())
+        ref = PAPER_TABLE3.get(spec.id, math.nan)
+        paper.setdefault(key, []).append('lost' if ref is None else
+                                         '-' if math.isnan(ref) else f'{ref:.2f}')
+        levels.setdefault(spec.family, set()).add(spec.level)
+    lines = [f'## {title}', ''] if title else []
+    lines += ['| weather (levels) | urban | terrain | urban, paper | terrain, paper |',
+              '|---|---|---|---|---|']
+    for family in FAMILIES:
+        if family not in levels:
+            continue
+        lv = sorted(levels[family])
+        label = family if family == 'default' else f'{family} ({"/".join(map(str, lv))} %)'
+        row = [cells.get((family, w)) for w in WORLD_ORDER]
+        ref = [paper.get((family, w)) for w in WORLD_ORDER]
+        lines.append(f'| {label} | ' + ' | '.join(' / '.join(c) if c else '' for c in row)
+                     + ' | ' + ' | '.join(' / '.join(c) if c else '' for c in ref) + ' |')
+    lines += ['', "Mean start-anchored position error in metres (the paper's metric, no "
+              'alignment); `*` = tracking lost for part of the run, `lost` = too few poses to '
+              'score. Snow/rain/leaves levels are road cover (urban only), fog/dust levels '
+              'density. The paper columns are ORB-SLAM3 on the full 745/875 m routes.', '']
+    lines += ['| sequence | status | error (m) | final (m) | drift (m/100 m) | ATE RMSE (m) | '
+              'coverage | path (m) |', '|---|---|---|---|---|---|---|---|']
+    for r in _sorted(rows):
+        def f(v: float | None, fmt: str = '.2f') -> str:
+            return '' if v is None else format(v, fmt)
+        lines.append(f'| {r.sequence_id} | {r.status} | {f(r.paper_metric_m)} | '
+                     f'{f(r.final_error_m)} | {f(r.drift_m_per_100m)} | {f(r.ate_rmse_m)} | '
+                     f'{100 * r.coverage:.1f} % | {r.path_m:.1f} |')
+    return '\n'.join(lines) + '\n'
+
+
+def write_csv(path: Path, rows: Sequence[SweepRow]) -> Path:
+    tmp = path.with_name(f'.{path.name}.partial')
+    with tmp.open('w', newline='') as out:
+        writer = csv.DictWriter(out, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        for r in _sorted(rows):
+            spec = r.spec
+            ref = PAPER_TABLE3.get(spec.id, math.nan)
+            writer.writerow({
+                'sequence_id': r.sequence_id, 'world': spec.world, 'family': spec.family,
+                'level': spec.level, 'status': r.status,
+                'paper_metric_m': '' if r.paper_metric_m is None else f'{r.paper_metric_m:.6f}',
+                'final_error_m': '' if r.final_error_m is None else f'{r.final_error_m:.6f}',
+                'drift_m_per_100m': '' if r.drift_m_per_100m is None
+                else f'{r.drift_m_per_100m:.6f}',
+                'ate_rmse_m': '' if r.ate_rmse_m is None else f'{r.ate_rmse_m:.6f}',
+                'coverage': f'{r.coverage:.6f}', 'frames': r.frames, 'matched': r.matched,
+                'lost_frames': r.frames - r.matched, 'path_m': f'{r.path_m:.3f}',
+                'paper_orbslam3_m': 'lost' if ref is None else '' if math.isnan(ref) else ref,
+                'note': r.note})
+    tmp.replace(path)
+    return path
+
+
+def bar_chart(path: Path, rows: Sequence[SweepRow], *, title: str = '') -> Path:
+    """Error per weather condition, urban and terrain bars side by side (log scale if wide)."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    ordered = _sorted(rows)
+    labels: list[str] = []
+    for r in ordered:
+        label = _level_label(r.spec.family, r.spec.level)
+        if label not in labels:
+            labels.append(label)
+    values = {w: [math.nan] * len(labels) for w in WORLD_ORDER}
+    lost = {w: [False] * len(labels) for w in WORLD_ORDER}
+    for r in ordered:
+        i = labels.index(_level_label(r.spec.family, r.spec.level))
+        if r.paper_metric_m is None:
+            lost[r.spec.world][i] = True
+        else:
+            values[r.spec.world][i] = r.paper_metric_m
+    finite = [v for w in WORLD_ORDER for v in values[w] if not math.isnan(v) and v > 0]
+    log = bool(finite) and max(finite) / max(min(finite), 1e-9) > 50
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.7 * len(labels) + 2), 4.0), dpi=100)
+    x = np.arange(len(labels))
+    width = 0.38
+    colors = {'urban': 'tab:blue', 'terrain': 'tab:brown'}
+    top = max(finite) if finite else 1.0
+    for k, world in enumerate(WORLD_ORDER):
+        offs = x + (k - 0.5) * width
+        ax.bar(offs, values[world], width, label=world, color=colors[world])
+        for xi, is_lost in zip(offs, lost[world]):
+            if is_lost:
+                ax.text(xi, top * (0.5 if log else 0.05), 'lost', rotation=90, ha='center',
+                        va='bottom', fontsize=8, color=colors[world])
+    if log:
+        ax.set_yscale('log')
+    ax.set_xticks(x)
+    ax.set_xticklabels(labels, rotation=30, ha='right')
+    ax.set_ylabel('mean position error (m)')
+    ax.set_title(title or 'localisation error per weather')
+    ax.grid(axis='y', alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    tmp = path.with_name(f'.{path.name}.partial.png')
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path

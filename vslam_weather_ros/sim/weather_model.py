@@ -150,7 +150,7 @@ PARTICLE_BOX_M = (14.0, 14.0, 7.0)
 DUST_BOX_M = (10.0, 10.0, 5.0)
 #: Particles in the box at intensity 1.0 (linear in intensity).  Chosen for what the camera
 #: shows (streaks beyond ~15 m are sub-pixel), not to count real drops; see docs/weather.md.
-MAX_COUNT = {'rain': 800, 'snow': 800, 'leaves': 200, 'dust': 500}
+MAX_COUNT = {'rain': 800, 'snow': 800, 'leaves': 200, 'dust': 300}
 
 
 @dataclass(frozen=True)

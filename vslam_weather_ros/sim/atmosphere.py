@@ -69,7 +69,7 @@ class AtmosphereHook:
         cv2.multiply(self._t, self._neg_beta, dst=self._t)
         # exp(-30) ~ 1e-13 is black to 8 bits; deeper exponents give float denormals, which
         # make the following passes several times slower (dense dust at 100+ m).
-        cv2.max(self._t, MIN_EXPONENT, dst=self._t)
+        cv2.max(self._t, (MIN_EXPONENT,) * 4, dst=self._t)  # a bare float is (v, 0, 0, 0)
         cv2.exp(self._t, dst=self._t)
         return self._t
 

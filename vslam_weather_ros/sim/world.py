@@ -666,6 +666,19 @@ def _subtract(pieces: list[tuple[float, float]],
     return out
 
 
+def _chord_excess(block: np.ndarray, step: int) -> float:
+    """Largest height (m) by which a tile's edges, subsampled by ``step``, rise above the
+    full-resolution edges (linear interpolation between kept samples, as MuJoCo draws them)."""
+    n = block.shape[0]
+    full = np.arange(n)
+    kept = full[::step]
+    worst = 0.0
+    for edge in (block[0], block[-1], block[:, 0], block[:, -1]):
+        chord = np.interp(full, kept, edge[::step])
+        worst = max(worst, float((chord - edge).max()))
+    return worst
+
+
 def _waves(x: np.ndarray, y: np.ndarray, lam: np.ndarray, ang: np.ndarray, phase: np.ndarray,
            amp: np.ndarray) -> np.ndarray:
     """Sum of plane sine waves: long rolling hills with a bounded slope."""
@@ -792,8 +805,10 @@ class _TerrainBuilder(_Builder):
         A CPU rasteriser pays per triangle: the full 513^2 field costs ~3x the suburb.  The
         renderer switches each tile's geoms by camera distance (culling.LOD_*), so only the
         tiles around the car are drawn at 1.4 m spacing.  Only the full-resolution tiles
-        collide.  Where levels meet, coarse edges are chords of the fine ones; the heightfield
-        side walls close the seams (centimetres on the gentle field, more on the mountains).
+        collide.  Where levels meet, a coarse edge is a chord of the fine one: where the chord
+        rose above the fine edge its dark side wall showed as a line.  Each coarse tile is
+        therefore lowered by its largest chord excess (plus the level below's drop), so the
+        nearer, finer tile always overlaps the seam from the camera's side.
         """
         s = self.TILE_SAMPLES - 1
         tile_m = 2 * self.HALF_SIZE_M / self.TILES
@@ -807,13 +822,16 @@ class _TerrainBuilder(_Builder):
                 cx = self.xs[c * s] + tile_m / 2
                 cy = self.ys[r * s] + tile_m / 2
                 material = 'mountain' if self._box_distance(cx, cy) > 110.0 else 'ground'
+                drop = 0.0
                 for level in range(len(self.LOD_SWITCH_M) + 1):
                     data = block[::2 ** level, ::2 ** level]
+                    if level:
+                        drop += _chord_excess(block, 2 ** level) + 0.02
                     name = lod_name(f'tile_{r}_{c}', level)
                     hf = self.spec.add_hfield(name=name, nrow=data.shape[0], ncol=data.shape[1],
                                               size=[tile_m / 2, tile_m / 2, span, 1.0])
                     hf.userdata = ((data - lo) / span).astype(np.float32).ravel().tolist()
-                    g = self.geom('hfield', (0, 0, 0), (cx, cy, lo), material=material,
+                    g = self.geom('hfield', (0, 0, 0), (cx, cy, lo - drop), material=material,
                                   hfieldname=name, collide=level == 0)
                     g.name = name
 

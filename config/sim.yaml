@@ -5,7 +5,7 @@
 # (`ros2 param set /sim fog 0.75`; road_* only at start-up).
 sim:
   ros__parameters:
-    seq: urban_default        # catalog id: world + weather ('' = world + weather parameters)
+    seq: urban_default        # catalog id: world + weather ('' or none = world + weather params)
     world: urban              # urban | terrain, used when seq is ''
     seed: 0                   # world seed (all weathers of a world share it)
     width: 800                # image size; intrinsics scale with it (fx = width / 2)

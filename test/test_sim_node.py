@@ -134,6 +134,19 @@ def _colourfulness(rgb: np.ndarray) -> float:
     return float((rgb.max(axis=2) - rgb.min(axis=2)).mean())
 
 
+def test_world_and_weather_parameters_without_an_id(ros_env: dict[str, str]) -> None:
+    topic = '/stereo/left/image_raw'
+    with probe({topic: STREAMS[topic]}) as p, sim_node(
+            {'seq': 'none', 'world': 'terrain', 'dust': 1, 'width': 64, 'height': 48,
+             'max_frames': 3, 'realtime': 'false', 'wait_for_subscribers': 1}, ros_env) as proc:
+        assert p.wait(lambda: p.count(topic) >= 3, 60.0)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert 'simulating live (terrain, weather dust=1)' in err + out
+    dusty = image_to_numpy(p.msgs(topic)[-1]).astype(float)
+    assert dusty[..., 0].mean() > dusty[..., 2].mean()  # ochre airlight: red above blue
+
+
 def test_bad_sequence_id_is_one_line_and_exit_1(ros_env: dict[str, str]) -> None:
     done = subprocess.run([str(installed_executable('sim')), '--ros-args', '-p',
                            'seq:=terrain_snow_25'], env=ros_env, capture_output=True,

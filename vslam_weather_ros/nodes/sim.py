@@ -51,7 +51,8 @@ class SimNodeConfig:
     """The node's parameters except the weather (``config/sim.yaml`` mirrors these).
 
     Attributes:
-        seq: catalog id giving world and weather ('' = ``world`` + the weather parameters).
+        seq: catalog id giving world and weather ('' or ``none``: ``world`` + the weather
+            parameters; on a shell ``-p seq:=none``, as rcl cannot parse ``-p seq:=``).
         world: ``urban`` or ``terrain`` when ``seq`` is ''.
         seed: world seed (all weathers of a world share it).
         width, height: image size; intrinsics scale with it.
@@ -86,8 +87,12 @@ class SimNodeConfig:
         if self.max_frames < 0 or self.wait_for_subscribers < 0 or self.seed < 0:
             raise ParameterError('parameters max_frames, wait_for_subscribers and seed must '
                                  'be >= 0')
-        if not self.seq and self.world not in ('urban', 'terrain'):
+        if self.custom and self.world not in ('urban', 'terrain'):
             raise ParameterError(f'parameter world: {self.world!r} is not urban or terrain')
+
+    @property
+    def custom(self) -> bool:
+        return self.seq in ('', 'none')
 
     @property
     def rig(self) -> StereoRig:
@@ -95,8 +100,8 @@ class SimNodeConfig:
 
     def sequence(self, weather: WeatherParams | None) -> SequenceSpec:
         """The catalog entry of ``seq`` (or a custom one), with ``weather`` if given."""
-        spec = (parse_sequence_id(self.seq) if self.seq
-                else custom_sequence('live', self.world, WeatherParams()))
+        spec = (custom_sequence('live', self.world, WeatherParams()) if self.custom
+                else parse_sequence_id(self.seq))
         if weather is None:
             return spec
         return SequenceSpec(spec.id, spec.world, spec.family, spec.level, weather)

@@ -30,7 +30,7 @@ from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import base_flu_to_body_ned, Pose
 from vslam_weather_ros.sim.route import Route, route_for, RouteController, StepEvent
 from vslam_weather_ros.sim.vehicle import add_car, CarControl, CarHandles, CarParams
-from vslam_weather_ros.sim.world import set_offscreen_size
+from vslam_weather_ros.sim.world import build_world, set_offscreen_size
 from vslam_weather_ros.weather import WeatherParams
 
 #: 2023-11-14T22:13:20Z: a fixed, recognisable epoch so stamps are the same in every run.
@@ -47,7 +47,8 @@ class WorldLike(Protocol):
     def ground_height(self, x_ned: float, y_ned: float) -> float: ...
 
 
-WorldBuilder = Callable[..., Any]
+#: ``build_world(world, *, seed, weather) -> WorldLike`` (tests pass bare grounds).
+WorldBuilder = Callable[..., WorldLike]
 #: ``(model, rig, weather, seed) -> (scene_hooks, image_hooks)`` for the renderer.
 HookFactory = Callable[[mujoco.MjModel, StereoRig, WeatherParams, int],
                        tuple[Sequence[Any], Sequence[Any]]]
@@ -127,12 +128,6 @@ def weather_hooks(model: mujoco.MjModel, rig: StereoRig, weather: WeatherParams,
     return build_hooks(model, rig, weather, seed)
 
 
-def _default_world_builder() -> WorldBuilder:
-    from vslam_weather_ros.sim.world import build_world
-
-    return build_world
-
-
 def _steps_per_frame(period_ns: int, physics_dt_s: float) -> int:
     return max(1, math.ceil(period_ns * 1e-9 / physics_dt_s - 1e-9))
 
@@ -154,7 +149,7 @@ class Simulator:
                  car_params: CarParams | None = None, route: Route | None = None) -> None:
         self.config = config
         self.route = route or route_for(config.world)
-        builder = world_builder or _default_world_builder()
+        builder = world_builder or build_world
         self.world = builder(config.world, seed=config.seed, weather=config.weather)
         spec: mujoco.MjSpec = self.world.spec
         ground_z = float(self.world.ground_height(0.0, 0.0))

@@ -198,8 +198,9 @@ def test_both_worlds_are_slam_usable_and_urban_is_richer() -> None:
 
 @pytest.mark.parametrize('world', WORLDS)
 def test_culling_and_lod_change_almost_no_pixels(world: str) -> None:
-    """Culling/LOD drop hundreds of geoms yet the image matches the unculled render except
-    for sub-2-px specks and LOD seams (a wrong frustum test would blank whole objects)."""
+    """Culling drops hundreds of geoms yet the image matches the unculled render (both with
+    the same LOD switching) except for sub-2-px specks; a wrong frustum test would blank
+    whole objects."""
     rig = StereoRig.paper(400, 300)
     ws = build_world(world, seed=2, width=400, height=300)
     add_stereo_cameras(ws.spec.worldbody.add_body(name='rig', mocap=True), rig)
@@ -215,8 +216,8 @@ def test_culling_and_lod_change_almost_no_pixels(world: str) -> None:
         dropped = sum(culled.culled_last)
     assert dropped > (200 if world == 'urban' else 100)
     diff = np.abs(a.left_rgb.astype(int) - b.left_rgb.astype(int)).max(axis=2) > 40
-    # Measured: urban 0.01 %, terrain 0.3 % (LOD seams); min_px=30 would give 5 % / 1 %.
-    assert diff.mean() < (0.002 if world == 'urban' else 0.006), f'{diff.mean():.2%} differ'
+    # Measured: 0.01 % in both worlds; min_px=30 instead of 2 would give 5 % / 0.7 %.
+    assert diff.mean() < 0.002, f'{diff.mean():.2%} differ'
     both = np.isfinite(a.left_depth_m) & np.isfinite(b.left_depth_m)
     assert np.mean(np.isfinite(a.left_depth_m) != np.isfinite(b.left_depth_m)) < 0.005
     assert np.median(np.abs(a.left_depth_m[both] - b.left_depth_m[both])) < 0.01

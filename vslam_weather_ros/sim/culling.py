@@ -95,6 +95,8 @@ class FrustumCuller:
         self._min_px = min_px
         self._lod = lod
         self.front_to_back = True
+        #: False keeps every geom in view (LOD switching and ordering still apply).
+        self.frustum = True
 
     def cull(self, cam_pos: np.ndarray, cam_xmat: np.ndarray) -> int:
         """Compact the scene to the visible geoms; returns how many were dropped.
@@ -113,13 +115,16 @@ class FrustumCuller:
         pc = rel @ cam_xmat.astype(np.float32)
         depth = -pc[:, 2]
         dist = np.sqrt(np.einsum('ij,ij->i', pc, pc))
-        visible = (
-            (depth > -rb)
-            & (depth - rb < self._far)
-            & (np.abs(pc[:, 0]) <= depth * self._tan_x + rb * self._sec_x)
-            & (np.abs(pc[:, 1]) <= depth * self._tan_y + rb * self._sec_y)
-            & ((rb * self._fy >= self._min_px * dist) | (dist <= rb))
-        )
+        if not self.frustum:
+            visible = np.ones(n, bool)
+        else:
+            visible = (
+                (depth > -rb)
+                & (depth - rb < self._far)
+                & (np.abs(pc[:, 0]) <= depth * self._tan_x + rb * self._sec_x)
+                & (np.abs(pc[:, 1]) <= depth * self._tan_y + rb * self._sec_y)
+                & ((rb * self._fy >= self._min_px * dist) | (dist <= rb))
+            )
         keep = visible | (rb <= 0.0)
         if self._lod is not None:
             is_model = g['objtype'] == int(mujoco.mjtObj.mjOBJ_GEOM)

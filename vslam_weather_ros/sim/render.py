@@ -168,6 +168,7 @@ class StereoRenderer:
         scene_hooks: called per camera after culling, before drawing.
         image_hooks: called per camera on the final RGB, with its depth.
         cull: frustum/size culling on (the output differs only by geoms under ``min_px``).
+            Level-of-detail switching (model geoms named ``*__lod<k>``) stays on regardless.
         min_px: projected diameter/2 under which a geom is dropped.
         sky_depth_m: planar depth beyond which a pixel is sky (``+inf``); default
             ``SKY_FRACTION_OF_FAR * far`` (the skybox is never nearer than 0.42 * far).
@@ -238,10 +239,10 @@ class StereoRenderer:
             cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
             cam.fixedcamid = cid
             self._cams.append(cam)
-        self._culler = (FrustumCuller(self._scene, width=self.width, height=self.height,
-                                      fx=rig.fx, fy=rig.fy, far_m=self.sky_depth_m,
-                                      min_px=min_px, lod=lod_ranges(model))
-                        if cull else None)
+        self._culler = FrustumCuller(self._scene, width=self.width, height=self.height,
+                                     fx=rig.fx, fy=rig.fy, far_m=self.sky_depth_m,
+                                     min_px=min_px, lod=lod_ranges(model))
+        self._culler.frustum = cull
         # Raw (bottom-up) readback buffers, reused every frame.
         self._raw_rgb = np.zeros((self.height, self.width, 3), np.uint8)
         self._raw_depth = np.zeros((self.height, self.width), np.float32)
@@ -278,9 +279,8 @@ class StereoRenderer:
                     rgb: np.ndarray, depth: np.ndarray, index: int) -> None:
         mujoco.mjv_updateScene(self.model, data, self._option, None, cam,
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
-        if self._culler is not None:
-            self.culled_last[index] = self._culler.cull(
-                data.cam_xpos[cid], data.cam_xmat[cid].reshape(3, 3))
+        self.culled_last[index] = self._culler.cull(data.cam_xpos[cid],
+                                                    data.cam_xmat[cid].reshape(3, 3))
         for hook in self.scene_hooks:
             hook.add_geoms(self._scene, name, data)
         mujoco.mjr_render(self._rect, self._scene, self._ctx)

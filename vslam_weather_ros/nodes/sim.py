@@ -1,7 +1,8 @@
 """``ros2 run vslam_weather_ros sim --ros-args -p seq:=urban_default``: the simulator, live.
 
 Publishes what the player publishes (stereo ``rgb8`` images, camera infos, ground-truth odometry
-``map`` -> ``base_link``, ``/clock`` on simulated time), straight from
+``map`` -> ``base_link``, ``/clock`` on simulated time, ``/tf_static`` where tf2_msgs is
+installed), straight from
 :class:`~vslam_weather_ros.sim.simulator.Simulator` instead of from files.  Paced to the wall
 clock by default (``realtime:=true``: frame i goes out at start + i / rate_hz, or at once when
 rendering is behind); ``realtime:=false`` runs as fast as it renders and publishes ``/clock`` so
@@ -154,6 +155,14 @@ class SimNode(Node):
                                                qos.odometry_qos(spec.reliability, spec.depth))
         self._clock_pub = (self.create_publisher(Clock, TOPICS.clock, qos.clock_qos())
                            if cfg.clock or not cfg.realtime else None)
+        self._tf_msg = messages.static_tf_message(cfg.rig, cfg.epoch_ns)
+        self._tf_pub = None
+        if self._tf_msg is not None:
+            self._tf_pub = self.create_publisher(type(self._tf_msg), TOPICS.tf_static,
+                                                 qos.static_tf_qos())
+        else:
+            self.get_logger().info('tf2_msgs is not installed: no /tf_static; base_link -> '
+                                   'optical frames are the rig mounts (see camera_info)')
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.frames = 0
         self.late_ns: list[int] = []
@@ -227,6 +236,8 @@ class SimNode(Node):
         started = time.monotonic()
         try:
             if self._wait_for_subscribers():
+                if self._tf_pub is not None:
+                    self._tf_pub.publish(self._tf_msg)
                 started = time.monotonic()
                 self._loop(started)
                 for pub in (*self._image_pubs.values(), self._odom_pub):

@@ -257,7 +257,7 @@ def test_config_yaml_mirrors_recorder_defaults() -> None:
 
 def test_assembler_poses_far_ahead_of_images() -> None:
     """Odometry hundreds of frames ahead of a busy image queue still pairs every frame."""
-    asm = StereoAssembler(max_pending=8)
+    asm = StereoAssembler(max_pending_bytes=8 * 2 * 48)
     pose = Pose(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
     img = np.zeros((4, 4, 3), np.uint8)
     out = []
@@ -269,3 +269,11 @@ def test_assembler_poses_far_ahead_of_images() -> None:
     asm.finish()
     assert [f.stamp_ns for f in out] == list(range(300))
     assert not asm.stats.dropped
+    # images far ahead of their poses: bounded by bytes, oldest incomplete frames go first
+    asm = StereoAssembler(max_pending_bytes=8 * 2 * 48)
+    for stamp in range(20):
+        asm.add_image('left', stamp, img)
+        asm.add_image('right', stamp, img)
+    late = [f.stamp_ns for s in range(20) for f in asm.add_pose(s, pose)]
+    assert late == list(range(12, 20))
+    assert asm.stats.dropped == {'native: incomplete frame (no pose)': 12}

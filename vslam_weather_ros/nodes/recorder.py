@@ -56,11 +56,14 @@ class RecorderParams:
         compression: MCAP chunk compression ``none`` or ``zstd``.
         chunk_kib: MCAP chunk size; a crash loses at most the pending chunk.
         flush_interval: seconds between forced chunk flushes (slow topics reach the disk).
-        png_level, workers: native PNG zlib level and encoder workers.
+        png_level, workers: native PNG zlib level and encoder workers. 0 (stored) because a
+            live recorder must keep up: ~12 ms per 800x600 image vs ~36 ms at level 1 on this
+            machine; ``export --to native`` re-compresses offline (level 1).
         discovery_timeout: seconds to wait for a publisher to learn an undeclared type.
         duration: stop after this many seconds (0 = until SIGINT/SIGTERM).
         sequence_id: written into sequence.yaml / the bag's custom data.
         split_mib, split_duration: new .mcap file past this many MiB / seconds (0 = never).
+        backlog_mib: messages waiting for the native writer at most (beyond: dropped, counted).
     """
 
     out: str = ''
@@ -71,13 +74,14 @@ class RecorderParams:
     compression: str = 'none'
     chunk_kib: int = 1024
     flush_interval: float = 1.0
-    png_level: int = 1
+    png_level: int = 0
     workers: int = 2
     discovery_timeout: float = 5.0
     duration: float = 0.0
     sequence_id: str = ''
     split_mib: int = 0
     split_duration: float = 0.0
+    backlog_mib: int = 1024
 
     def __post_init__(self) -> None:
         if not self.out:
@@ -87,7 +91,7 @@ class RecorderParams:
                                  f'{", ".join(FORMATS)}')
         if self.qos not in ('auto', 'reliable', 'best_effort'):
             raise ParameterError(f'parameter qos: {self.qos!r}: auto, reliable or best_effort')
-        for name in ('depth', 'chunk_kib', 'workers'):
+        for name in ('depth', 'chunk_kib', 'workers', 'backlog_mib'):
             if getattr(self, name) < 1:
                 raise ParameterError(f'parameter {name}: {getattr(self, name)} must be >= 1')
         if self.split_mib < 0:
@@ -119,7 +123,8 @@ class RecorderParams:
             bag=BagOptions(compression=self.compression, chunk_size_bytes=self.chunk_kib * 1024,
                            flush_interval_s=self.flush_interval),
             png_level=self.png_level, workers=self.workers, sequence_id=self.sequence_id,
-            split_bytes=self.split_mib * 2**20, split_duration_s=self.split_duration)
+            split_bytes=self.split_mib * 2**20, split_duration_s=self.split_duration,
+            native_backlog_bytes=self.backlog_mib * 2**20)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -142,6 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--sequence-id')
     p.add_argument('--split-mib', type=int, metavar='MIB', help='new .mcap file every MIB')
     p.add_argument('--split-duration', type=float, metavar='S', help='new .mcap file every S')
+    p.add_argument('--backlog-mib', type=int, metavar='MIB',
+                   help='native: most MiB queued for the PNG writer')
     return p
 
 

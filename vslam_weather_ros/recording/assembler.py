@@ -2,8 +2,10 @@
 
 Each topic arrives in order (DDS keeps per-writer order), but topics interleave freely and
 run ahead of each other: small odometry messages can be hundreds of frames ahead of images
-waiting in a busy recorder's queue.  So poses are kept apart (cheap, up to ``max_poses``) and
-only images wait in partial frames (bounded by ``max_pending``).  A frame is complete when its
+waiting in a busy recorder's queue, and the other way round: a pose lost in transport and
+repaired by DDS reliability arrives up to a heartbeat period (seconds) late.  So poses are
+kept apart (cheap, up to ``max_poses``) and images wait in partial frames bounded by bytes
+(``max_pending_bytes``), not by a small count.  A frame is complete when its
 left image, right image and ground-truth pose with the *same* stamp are all here.  When a newer
 frame completes, an older incomplete one can never complete any more (its missing parts would
 have arrived first on their topics), so it is dropped with the reason; frames therefore leave
@@ -45,14 +47,16 @@ class StereoAssembler:
 
     Args:
         stats: where drops are counted (reason prefix ``native: ...``).
-        max_pending: stamps with images but no complete frame kept at most (memory bound).
+        max_pending_bytes: image bytes held in incomplete frames at most (memory bound; the
+            oldest incomplete frame goes first).
         max_poses: poses kept ahead of their images at most.
     """
 
     stats: RecordingStats = field(default_factory=RecordingStats)
-    max_pending: int = 64
+    max_pending_bytes: int = 1 << 30
     max_poses: int = 100_000
     _parts: dict[int, _Partial] = field(default_factory=dict)
+    _pending_bytes: int = 0
     _poses: dict[int, Pose] = field(default_factory=dict)
     _last_out: int | None = None
 
@@ -60,21 +64,24 @@ class StereoAssembler:
         stamp_ns = int(stamp_ns)
         if self._is_late(stamp_ns, f'{camera} image'):
             return []
-        part = self._parts.get(stamp_ns)
-        if part is None:
-            if len(self._parts) >= self.max_pending:
-                oldest = min(self._parts)
-                self._drop(oldest, self._parts.pop(oldest))
-                if stamp_ns < oldest:
-                    self.stats.drop(f'native: {camera} image older than {self.max_pending} '
-                                    f'pending frames')
-                    return []
-            part = self._parts[stamp_ns] = _Partial()
+        while self._parts and self._pending_bytes + rgb.nbytes > self.max_pending_bytes:
+            oldest = min(self._parts)
+            if stamp_ns < oldest:
+                self.stats.drop(f'native: {camera} image older than the pending frames')
+                return []
+            self._drop(oldest, self._pop(oldest))
+        part = self._parts.setdefault(stamp_ns, _Partial())
         if camera == 'left':
             part.left = rgb
         else:
             part.right = rgb
+        self._pending_bytes += rgb.nbytes
         return self._emit(stamp_ns)
+
+    def _pop(self, stamp_ns: int) -> _Partial:
+        part = self._parts.pop(stamp_ns)
+        self._pending_bytes -= sum(v.nbytes for v in (part.left, part.right) if v is not None)
+        return part
 
     def add_pose(self, stamp_ns: int, T_ned_body: Pose) -> list[StereoFrame]:  # noqa: N803
         stamp_ns = int(stamp_ns)
@@ -88,9 +95,8 @@ class StereoAssembler:
 
     def finish(self) -> None:
         """Count what never completed (end of recording)."""
-        for stamp, part in sorted(self._parts.items()):
-            self._drop(stamp, part)
-        self._parts.clear()
+        for stamp in sorted(self._parts):
+            self._drop(stamp, self._pop(stamp))
         self._poses.clear()
 
     def _is_late(self, stamp_ns: int, what: str) -> bool:
@@ -109,10 +115,10 @@ class StereoAssembler:
         if part is None or part.left is None or part.right is None or pose is None:
             return []
         for older in sorted(s for s in self._parts if s < stamp_ns):
-            self._drop(older, self._parts.pop(older))
+            self._drop(older, self._pop(older))
         for older in [s for s in self._poses if s < stamp_ns]:
             del self._poses[older]  # a pose whose images never came: not a frame, not counted
-        del self._parts[stamp_ns]
+        self._pop(stamp_ns)
         del self._poses[stamp_ns]
         self._last_out = stamp_ns
         return [StereoFrame(stamp_ns, part.left, part.right, pose)]

@@ -2,7 +2,11 @@
 
 The node only subscribes (raw) and calls :meth:`Recorder.on_message` with the bytes DDS
 delivered; everything else happens here, without rclpy, so it is tested and benchmarked the
-same way it runs.  MCAP stores the bytes untouched.  The native folder needs pixels and poses:
+same way it runs.  MCAP stores the bytes untouched, on the caller's thread (one append).  The
+native folder is fed through a queue to its own thread, so slow PNG encoding never blocks the
+executor: a blocked executor lets DDS keep-last queues overflow, and the small topics
+(odometry, camera info) overflow first (measured: 20 of 90 poses lost).  The native folder
+needs pixels and poses:
 images and odometry are decoded zero-copy with rosbags' CDR reader, assembled into stereo
 frames by stamp, odometry (REP-103 ``map`` -> ``base_link``) turned back into the AirSim NED car
 pose, and handed to the native writer (PNG encoding on its worker pool; each ``airsim_rec.txt``
@@ -15,6 +19,8 @@ from dataclasses import dataclass, field
 import json
 import os
 from pathlib import Path
+import queue
+import threading
 from typing import Any, Sequence
 
 from vslam_weather_ros.camera import StereoRig
@@ -44,6 +50,9 @@ class RecorderConfig:
         sequence_id: written into ``sequence.yaml`` and the bag's custom data.
         split_bytes, split_duration_s: start a new ``.mcap`` file of the bag past this size /
             log-time span (0 = never; see :class:`~vslam_weather_ros.formats.bag.SplitBagWriter`).
+        native_backlog_bytes: messages queued for the native thread at most, and image bytes
+            waiting for their pair or pose at most; beyond, the oldest are dropped (counted,
+            e.g. ``native: backlog full``) instead of exhausting memory.
     """
 
     out: Path
@@ -55,6 +64,7 @@ class RecorderConfig:
     sequence_id: str = ''
     split_bytes: int = 0
     split_duration_s: float = 0.0
+    native_backlog_bytes: int = 1 << 30
 
     def __post_init__(self) -> None:
         if self.fmt not in FORMATS:
@@ -86,7 +96,8 @@ class Recorder:
     def __init__(self, config: RecorderConfig) -> None:
         self.config = config
         self.stats = RecordingStats()
-        self._assembler = StereoAssembler(self.stats)
+        self._assembler = StereoAssembler(self.stats,
+                                          max_pending_bytes=config.native_backlog_bytes)
         self._bag: bagfmt.BagWriter | bagfmt.SplitBagWriter | None = None
         self._native: SequenceWriter | None = None
         self._infos: dict[str, Any] = {}
@@ -95,6 +106,11 @@ class Recorder:
         self._image_topics = {t.left_image: 'left', t.right_image: 'right'}
         self._info_topics = {t.left_info: 'left', t.right_info: 'right'}
         self._closed = False
+        self._queue: queue.Queue[tuple[str, bytes] | None] = queue.Queue()
+        self._backlog = 0
+        self._backlog_lock = threading.Lock()
+        self._worker: threading.Thread | None = None
+        self._worker_error: BaseException | None = None
         for path in (config.bag_path, config.native_path):
             if path is not None and (path.exists() or path.is_symlink()):
                 raise RecorderError(f'output {path} exists already; not overwriting it '
@@ -112,6 +128,10 @@ class Recorder:
             else:
                 self._bag = bagfmt.BagWriter(config.bag_path, options=config.bag,
                                              custom_data=custom).open()
+        if config.native_path is not None:
+            self._worker = threading.Thread(target=self._native_loop, name='native-recorder',
+                                            daemon=True)
+            self._worker.start()
 
     # ------------------------------------------------------------------ topics and messages
     def add_topic(self, topic: str, msgtype: str,
@@ -129,11 +149,52 @@ class Recorder:
         if self._bag is not None:
             self._bag.write(topic, recv_ns, data)
             self.stats.written[topic] += 1
-        if self.config.native_path is not None:
+        if self._worker is not None and self._wants_native(topic):
+            self._enqueue(topic, bytes(data))
+
+    def _wants_native(self, topic: str) -> bool:
+        return (topic in self._image_topics or topic == self.config.topics.odom or
+                (topic in self._info_topics and self._info_topics[topic] not in self._infos))
+
+    def _enqueue(self, topic: str, data: bytes) -> None:
+        if self._worker_error is not None:
+            self.stats.drop('native: writer failed')
+            return
+        with self._backlog_lock:
+            if self._backlog + len(data) > self.config.native_backlog_bytes:
+                full = True
+            else:
+                full = False
+                self._backlog += len(data)
+        if full:
+            self.stats.drop('native: backlog full')
+            return
+        self._queue.put((topic, data))
+
+    def _native_loop(self) -> None:
+        """Native thread: decode, assemble, write; errors end it and are re-raised on close."""
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            topic, data = item
             try:
                 self._to_native(topic, data)
             except VslamWeatherError as err:
                 self.stats.drop(f'native: {err}')
+            except BaseException as err:  # noqa: BLE001 - surfaced by close()
+                self._worker_error = err
+            finally:
+                with self._backlog_lock:
+                    self._backlog -= len(data)
+            if self._worker_error is not None:
+                return
+
+    def _stop_worker(self) -> None:
+        if self._worker is not None:
+            self._queue.put(None)
+            self._worker.join()
+            self._worker = None
 
     def flush_if_due(self) -> None:
         """Call now and then (a timer) so slow topics reach the disk without new messages."""
@@ -153,10 +214,6 @@ class Recorder:
             self._write_frames(self._assembler.add_pose(stamp, body))
         elif topic in self._info_topics and self._info_topics[topic] not in self._infos:
             self._infos[self._info_topics[topic]] = bagfmt.deserialize(data, bagfmt.CAMERA_INFO)
-
-    def add_frame(self, frame: StereoFrame) -> None:
-        """A frame decoded elsewhere (bag -> native export uses this path too)."""
-        self._write_frames([frame])
 
     def _write_frames(self, frames: list[StereoFrame]) -> None:
         for frame in frames:
@@ -191,8 +248,9 @@ class Recorder:
         if self._closed:
             return self.stats
         self._closed = True
+        self._stop_worker()
         self._assembler.finish()
-        errors: list[BaseException] = []
+        errors: list[BaseException] = [self._worker_error] if self._worker_error else []
         for close in (self._close_bag, self._close_native):
             try:
                 close()
@@ -215,6 +273,7 @@ class Recorder:
     def abort(self) -> None:
         """Stop after an error: keep what is complete on disk."""
         self._closed = True
+        self._stop_worker()
         if self._bag is not None:
             self._bag.abort()
         if self._native is not None:

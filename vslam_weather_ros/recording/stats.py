@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+import threading
 
 
 @dataclass
@@ -19,10 +20,13 @@ class RecordingStats:
     written: Counter[str] = field(default_factory=Counter)
     frames_written: int = 0
     dropped: Counter[str] = field(default_factory=Counter)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def drop(self, reason: str, count: int = 1) -> None:
+        """Count a drop; safe from the executor and the native thread at once."""
         if count:
-            self.dropped[reason] += count
+            with self._lock:
+                self.dropped[reason] += count
 
     @property
     def arrived_total(self) -> int:

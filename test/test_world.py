@@ -119,10 +119,11 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     assert counts['facade'] >= 80     # house bodies + gables: 40+ houses
     assert counts['roof'] >= 80
     assert counts['road_leg'] == len(ws_u.legs_ned)
-    assert counts['sidewalk'] >= 10
+    assert counts['sidewalk'] >= 40   # sidewalks and garden paths
     assert counts['paint'] >= 8       # parked cars
     assert counts['fence'] >= 30
-    assert counts['leaf'] >= 300      # street/garden trees and the forest ring
+    assert counts['leaf'] >= 200      # street/garden trees and the forest ring
+    assert counts['needle'] >= 80     # conifers in the forest ring
     assert counts['metal'] >= 30      # street lights and sign posts
     assert urban.geom_type.tolist().count(mujoco.mjtGeom.mjGEOM_PLANE) == 1
     objects = int(np.sum(terrain.geom_type != mujoco.mjtGeom.mjGEOM_HFIELD))

@@ -360,6 +360,8 @@ class _UrbanBuilder(_Builder):
         for i, leaf in enumerate(((0.20, 0.38, 0.14), (0.28, 0.42, 0.16), (0.16, 0.30, 0.14))):
             self.material(f'leaf{i}', self.texture(f'leaf{i}', tx.foliage(rng, leaf)),
                           texrepeat=(2, 2))
+        self.material('needle', self.texture('needle', tx.foliage(rng, (0.10, 0.22, 0.12))),
+                      texrepeat=(2, 4))
         self.material('fence', self.texture('fence', tx.wood_fence(rng)), texrepeat=(0.3, 1.0),
                       texuniform=True)
         self.material('metal', rgba=(0.45, 0.46, 0.48, 1), specular=0.4, shininess=0.5)
@@ -499,6 +501,13 @@ class _UrbanBuilder(_Builder):
             side = np.array([-math.sin(yaw), math.cos(yaw)]) * rng.uniform(-w / 4, w / 4)
             self.geom('box', (0.05, 0.55, 1.1), (front[0] + side[0], front[1] + side[1], 1.1),
                       material='door', quat=q)
+            # Concrete path from the sidewalk to the door.
+            walk_from = ROAD_WIDTH_M / 2.0 + SIDEWALK_WIDTH_M
+            walk_len = setback - walk_from
+            if walk_len > 1.0:
+                mid = p + normal * (walk_from + walk_len / 2.0) + tangent * jitter + side
+                self.geom('box', (walk_len / 2.0, 0.7, 0.02), (mid[0], mid[1], 0.02),
+                          material='sidewalk', quat=q)
             if rng.uniform() < 0.5:
                 cx = c + np.array([-math.sin(yaw), math.cos(yaw)]) * (w / 2 - 1.5)
                 self.geom('box', (0.5, 0.5, 1.2), (cx[0], cx[1], wall_h + rise * 0.8),
@@ -608,11 +617,16 @@ class _UrbanBuilder(_Builder):
                 n = int(np.linalg.norm(b - a) / 9.0)
                 for t in (np.arange(n) + rng.uniform(0, 1, n)) / n:
                     p = a + (b - a) * t
-                    h = rng.uniform(12.0, 20.0)
-                    r = rng.uniform(5.0, 7.0)
+                    if rng.uniform() < 0.4:   # conifer: tall, narrow, dark
+                        h = rng.uniform(16.0, 24.0)
+                        r = rng.uniform(2.8, 3.8)
+                        material = 'needle'
+                    else:                     # broadleaf crown
+                        h = rng.uniform(12.0, 20.0)
+                        r = rng.uniform(5.0, 7.0)
+                        material = f'leaf{int(rng.integers(3))}'
                     self.geom('ellipsoid', (r, r, h / 2), (p[0], p[1], h / 2 + 1.0),
-                              material=f'leaf{int(rng.integers(3))}',
-                              quat=_yaw_quat(rng.uniform(0, 6.28)))
+                              material=material, quat=_yaw_quat(rng.uniform(0, 6.28)))
 
 
 @dataclass(frozen=True)

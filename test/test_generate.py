@@ -115,6 +115,16 @@ def test_interrupt_leaves_no_sequence_under_the_final_name(tmp_path: Path) -> No
     assert list(tmp_path.iterdir()) == []  # neither terrain_default nor a .partial folder
 
 
+def test_dry_run_lists_this_shards_ids(capsys: pytest.CaptureFixture[str],
+                                       tmp_path: Path) -> None:
+    assert cli.main(['--seq', 'all', '--shard', '1/4', '--dry-run', '--out', str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    expected = [s.id for s in shard_specs(expand_ids('all'), (1, 4))]
+    assert [line.split('\t')[0] for line in lines] == expected and len(expected) == 9
+    assert lines[0].split('\t')[3] == str(tmp_path / expected[0])
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_shards_split_the_catalog_deterministically() -> None:
     specs = expand_ids('all')
     assert len(specs) == 36

@@ -74,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='take every N-th id starting at K (0-based) of the sorted list: '
                         'a SLURM array / Kubernetes indexed Job runs one shard per task')
     parser.add_argument('--no-progress', action='store_true', help='no progress bars')
+    parser.add_argument('--dry-run', action='store_true',
+                        help='print the ids this run (this shard) would generate, and exit')
     return parser
 
 
@@ -143,6 +145,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from vslam_weather_ros.paths import data_root
 
     out_dir = args.out if args.out is not None else data_root(args.data_root)
+    if args.dry_run:
+        for spec in specs:
+            print(f'{spec.id}\t{spec.world}\t{spec.weather.to_string()}\t{out_dir / spec.id}')
+        return 0
     try:
         outcome = generate_many(
             specs, out_dir, options, jobs=args.jobs, progress=not args.no_progress,

@@ -162,3 +162,23 @@ def test_every_regime_is_bit_identical_on_rerun_and_moves_with_time(weather: str
     if weather.split('=')[0] in ('rain', 'snow', 'leaves', 'dust'):
         later = _frame(weather, time_s=1.5)
         assert not np.array_equal(first[0], later[0])
+
+
+def test_simulator_poses_and_stamps_identical_across_weathers() -> None:
+    """Weather changes pixels only: the same world/seed drives the same route in every regime."""
+    from vslam_weather_ros.sim.simulator import SimConfig, Simulator
+
+    runs = {}
+    for weather in ('clear', 'rain=0.5,road_wetness=1', 'dust=1', 'snow=0.5,road_snow=0.5'):
+        config = SimConfig(world='urban', seed=2, weather=WeatherParams.parse(weather),
+                           rig=StereoRig.paper(64, 48), max_frames=3)
+        with Simulator(config) as sim:
+            runs[weather] = [(f.stamp_ns, f.T_ned_body.position.copy(),
+                              f.T_ned_body.quat_wxyz.copy(), f.buffers.left_rgb.copy())
+                             for f in sim]
+    reference = runs.pop('clear')
+    for weather, frames in runs.items():
+        assert len(frames) == len(reference)
+        for (s0, p0, q0, img0), (s1, p1, q1, img1) in zip(reference, frames):
+            assert s0 == s1 and np.array_equal(p0, p1) and np.array_equal(q0, q1), weather
+            assert not np.array_equal(img0, img1), weather

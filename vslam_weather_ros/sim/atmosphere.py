@@ -59,7 +59,7 @@ class AtmosphereHook:
         self._air = tuple(float(a) for a in air) + (0.0,)
 
     def transmittance(self, depth_m: np.ndarray) -> np.ndarray:
-        """Per-channel transmittance (HxWx3 float32, an internal buffer) for planar depth."""
+        """Per-channel transmittance for a planar depth image: HxWx3 float32, internal buffer."""
         if depth_m.shape != self._range.shape:
             raise SceneError(
                 f'AtmosphereHook: depth image {depth_m.shape} does not match the rig '

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from vslam_weather_ros.errors import SceneError
-from vslam_weather_ros.sim.particles import BOX_FORWARD_M, geom_view, GEOM_DTYPE, ParticleHook
+from vslam_weather_ros.sim.particles import BOX_FORWARD_M, GEOM_DTYPE, geom_view, ParticleHook
 from vslam_weather_ros.sim.weather_model import particles_for, ParticleSpecies
 from vslam_weather_ros.weather import WeatherParams
 

@@ -29,8 +29,8 @@ def _measured(layer: str, base: np.ndarray, out: np.ndarray) -> float:
         return float(np.mean((out.min(axis=2) > 0.8) & (out[..., 2] > out[..., 0])
                              & (np.abs(out - base).max(axis=2) > 0.02)))
     # leaves: saturated warm colour where the asphalt/markings were not
-    return float(np.mean((out[..., 0] - out[..., 2] > 0.12) & (np.abs(out - base).max(axis=2)
-                                                             > 0.02)))
+    changed = np.abs(out - base).max(axis=2) > 0.02
+    return float(np.mean((out[..., 0] - out[..., 2] > 0.12) & changed))
 
 
 def test_cover_mask_is_exact() -> None:

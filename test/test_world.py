@@ -129,7 +129,7 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     objects = int(np.sum(terrain.geom_type != mujoco.mjtGeom.mjGEOM_HFIELD))
     assert objects < urban.ngeom / 4
     tcounts = _material_counts(terrain)
-    assert tcounts['rock'] >= 40 and 10 <= tcounts['leaf'] <= 60
+    assert tcounts['rock'] >= 40 and 10 <= tcounts['leaf'] + tcounts['needle'] <= 60
     assert terrain.nhfield == 192     # 8 x 8 tiles, three levels of detail
 
 

@@ -736,6 +736,8 @@ class _TerrainBuilder(_Builder):
         self.material('bark', self.texture('bark', tx.bark(rng)), texrepeat=(1, 2))
         self.material('leaf', self.texture('leaf', tx.foliage(rng, (0.18, 0.34, 0.14))),
                       texrepeat=(2, 2))
+        self.material('needle', self.texture('needle', tx.foliage(rng, (0.10, 0.22, 0.12))),
+                      texrepeat=(2, 4))
         self.heights()
         self.tiles()
         self.props()
@@ -773,7 +775,7 @@ class _TerrainBuilder(_Builder):
         # Rolling detail away from the corridor, mountains at the boundary.
         rough = (tx.fbm(np.random.default_rng(rng.integers(1 << 32)), n - 1, beta=3.0)
                  .astype(float))
-        rough = np.pad(rough, ((0, 1), (0, 1)), mode='wrap') * 12.0 - 6.0
+        rough = np.pad(rough, ((0, 1), (0, 1)), mode='wrap') * 24.0 - 12.0
         dist = _distance_to_legs(gx, gy, self.legs)
         corridor = tx.smoothstep(10.0, 35.0, dist)
         box_d = self._box_distance(gx, gy)
@@ -874,6 +876,10 @@ class _TerrainBuilder(_Builder):
             z = float(self.height_at(np.array([x]), np.array([y]))[0])
             h = rng.uniform(6.0, 11.0)
             self.geom('cylinder', (0.25, h * 0.25, 0), (x, y, z + h * 0.25), material='bark')
-            self.geom('ellipsoid', (h * 0.28, h * 0.28, h * 0.36), (x, y, z + h * 0.62),
-                      material='leaf')
+            if rng.uniform() < 0.5:   # conifer
+                self.geom('ellipsoid', (h * 0.14, h * 0.14, h * 0.45), (x, y, z + h * 0.6),
+                          material='needle')
+            else:
+                self.geom('ellipsoid', (h * 0.28, h * 0.28, h * 0.36), (x, y, z + h * 0.62),
+                          material='leaf')
             trees += 1

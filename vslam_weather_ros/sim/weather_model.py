@@ -240,7 +240,7 @@ def particles_for(weather: WeatherParams, exposure_s: float = DEFAULT_EXPOSURE_S
         species.append(ParticleSpecies(
             kind='rain', count=_count('rain', weather.rain), box_m=PARTICLE_BOX_M,
             size_m=(0.004, 0.004, 0.5 * speed * exposure_s),
-            velocity_mps=(wx, wy, -RAIN_FALL_MPS), rgba=(0.80, 0.82, 0.87, 0.38),
+            velocity_mps=(wx, wy, -RAIN_FALL_MPS), rgba=(0.82, 0.84, 0.88, 0.5),
             emission=0.35))
     if weather.snow > 0:
         species.append(ParticleSpecies(

@@ -113,3 +113,27 @@ def test_full_scene_drops_farthest_not_crashes() -> None:
     scene.ngeom = 0
     hook.add_geoms(scene, 'left_camera', data)
     assert scene.ngeom == 20 and hook.dropped > 0
+
+
+def test_rain_lines_are_centred_on_the_drop_with_projected_width() -> None:
+    model, data = _model_data(0.7)
+    species = particles_for(WeatherParams(rain=1.0))
+    hook = ParticleHook(species, seed=4, fx_px=400.0)
+    scene = mujoco.MjvScene(model, maxgeom=3000)
+    scene.ngeom = 0
+    hook.add_geoms(scene, 'left_camera', data)
+    added = geom_view(scene)[:scene.ngeom]
+    assert set(np.unique(added['type'])) == {int(mujoco.mjtGeom.mjGEOM_LINE)}
+    half_len = species[0].size_m[2]
+    assert np.allclose(added['size'][:, 2], 2 * half_len)
+    # A line runs from pos along its z axis: its middle is a drop of this frame.
+    axis = added['mat'].reshape(-1, 3, 3)[:, :, 2]
+    middle = added['pos'] + axis * half_len
+    drops = hook.world_particles(data)[0][0]
+    nearest = np.min(np.linalg.norm(middle[:, None, :] - drops[None, :, :], axis=2), axis=1)
+    assert nearest.max() < 1e-4
+    # Width: projected drop width in pixels, 1..5 px; nearer drops are wider.
+    width = added['size'][:, 0]
+    assert width.min() >= 1.0 and width.max() <= 5.0
+    depth = added['camdist']
+    assert width[np.argmin(depth)] >= width[np.argmax(depth)]

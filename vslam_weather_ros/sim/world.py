@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import math
 from typing import Callable, Iterable
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -782,7 +783,11 @@ class _TerrainBuilder(_Builder):
         ridge = tx.fbm(np.random.default_rng(rng.integers(1 << 32)), n - 1, beta=3.2)
         ridge = np.pad(ridge, ((0, 1), (0, 1)), mode='wrap').astype(float)
         mountains = tx.smoothstep(60.0, 220.0, box_d) * (25.0 + 110.0 * ridge)
-        self.grid = low + corridor * rough + mountains
+        # Metre-scale bumps at the sample spacing are lost by the coarse LOD tiles (and read
+        # as noise, not hills): low-pass the relief; fine detail is the texture's job.
+        relief = cv2.GaussianBlur(corridor * rough + mountains, (0, 0), 2.0,
+                                  borderType=cv2.BORDER_REPLICATE)
+        self.grid = low + relief
         self.grid = self.grid - float(self.height_at(np.array([0.0]), np.array([0.0]))[0])
 
     def _box_distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -823,26 +828,32 @@ class _TerrainBuilder(_Builder):
         tiles around the car are drawn at 1.4 m spacing.  Only the full-resolution tiles
         collide.  Where levels meet, a coarse edge is a chord of the fine one: where the chord
         rose above the fine edge its dark side wall showed as a line.  Each coarse tile is
-        therefore lowered by its largest chord excess (plus the level below's drop), so the
-        nearer, finer tile always overlaps the seam from the camera's side.
+        therefore lowered by the largest chord excess of its level over all tiles (plus the
+        finer level's drop), so the nearer, finer tile always overlaps the seam from the
+        camera's side while same-level neighbours stay flush.
         """
         s = self.TILE_SAMPLES - 1
         tile_m = 2 * self.HALF_SIZE_M / self.TILES
+        blocks = [[self.grid[r * s:(r + 1) * s + 1, c * s:(c + 1) * s + 1]
+                   for c in range(self.TILES)] for r in range(self.TILES)]
+        # One drop per level for all tiles: neighbours of one level then meet flush.
+        drops = [0.0]
+        for level in range(1, len(self.LOD_SWITCH_M) + 1):
+            excess = max(_chord_excess(b, 2 ** level) for row in blocks for b in row)
+            drops.append(drops[-1] + excess + 0.02)
+        self.lod_drops_m = tuple(drops)
         self.spec.add_numeric(name=LOD_SWITCH_NUMERIC, data=list(self.LOD_SWITCH_M),
                               size=len(self.LOD_SWITCH_M))
         for r in range(self.TILES):
             for c in range(self.TILES):
-                block = self.grid[r * s:(r + 1) * s + 1, c * s:(c + 1) * s + 1]
+                block = blocks[r][c]
                 lo = float(block.min())
                 span = max(float(block.max()) - lo, 0.05)
                 cx = self.xs[c * s] + tile_m / 2
                 cy = self.ys[r * s] + tile_m / 2
                 material = 'mountain' if self._box_distance(cx, cy) > 110.0 else 'ground'
-                drop = 0.0
-                for level in range(len(self.LOD_SWITCH_M) + 1):
+                for level, drop in enumerate(drops):
                     data = block[::2 ** level, ::2 ** level]
-                    if level:
-                        drop += _chord_excess(block, 2 ** level) + 0.02
                     name = lod_name(f'tile_{r}_{c}', level)
                     hf = self.spec.add_hfield(name=name, nrow=data.shape[0], ncol=data.shape[1],
                                               size=[tile_m / 2, tile_m / 2, span, 1.0])

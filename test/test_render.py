@@ -64,11 +64,11 @@ def _optical_to_body(camera: str, p_optical: np.ndarray, rig: StereoRig = RIG) -
     return mount_flu + R_FLU_OPTICAL @ p_optical
 
 
-@pytest.mark.parametrize('distance_m', [0.8, 4.0, 25.0, 140.0])
+@pytest.mark.parametrize('distance_m', [0.8, 4.0, 25.0, 140.0, 700.0])
 def test_depth_is_planar_metres_against_a_wall(distance_m: float) -> None:
     """A wall perpendicular to the optical axis: every pixel's planar depth is its distance."""
     def wall(spec: mujoco.MjSpec) -> None:
-        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 500.0, 500.0],
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 1500.0, 1500.0],
                                 pos=[distance_m + 0.05, 0.0, 1.9], rgba=[0.6, 0.6, 0.6, 1.0])
 
     model = _scene(wall, extent_m=600.0)
@@ -278,3 +278,23 @@ def test_sky_painter_follows_elevation_under_roll_and_pitch() -> None:
     level = np.zeros_like(rgb)
     painter.paint(level, np.ones_like(mask), quat_to_matrix(yaw_pitch_quat(0.0)) @ R_FLU_MJCAM)
     assert level[0, 160, 2] > level[119, 160, 2] and level[0, 160, 0] < level[119, 160, 0]
+
+
+def test_sky_gradient_can_be_recoloured() -> None:
+    """World models carry the sky gradient; weather can swap it (overcast) per renderer."""
+    from vslam_weather_ros.sim.render import SKY_NUMERIC
+
+    def floor(spec: mujoco.MjSpec) -> None:
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50.0, 50.0, 1.0],
+                                rgba=[0.5, 0.5, 0.5, 1.0])
+
+    model = _scene(floor)
+    assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, SKY_NUMERIC) >= 0
+    data = _place_rig(model, [0.0, 0.0, 0.0])
+    with StereoRenderer(model, RIG) as renderer:
+        blue = renderer.render(data).left_rgb.copy()
+        renderer.set_sky_gradient((0.5, 0.5, 0.5), (0.5, 0.5, 0.5))
+        grey = renderer.render(data).left_rgb
+    assert blue[5, 160, 2] > blue[5, 160, 0] + 40      # clear: blue zenith
+    assert np.abs(grey[:60].astype(int) - 128).max() <= 1
+    assert np.array_equal(blue[200:], grey[200:])       # the floor is untouched

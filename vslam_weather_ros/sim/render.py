@@ -257,6 +257,18 @@ class StereoRenderer:
     def scene(self) -> mujoco.MjvScene:
         return self._scene
 
+    def set_sky_gradient(self, zenith_rgb: Sequence[float],
+                         horizon_rgb: Sequence[float]) -> None:
+        """Repaint the numpy sky with another gradient (e.g. an overcast grey), RGB in 0..1.
+
+        Raises:
+            SceneError: the model has no ``sky_gradient_rgb`` numeric (its skybox is drawn).
+        """
+        if self._sky is None:
+            raise SceneError(f'model has no {SKY_NUMERIC!r} numeric: its MuJoCo skybox is '
+                             f'drawn and cannot be recoloured per frame')
+        self._sky = SkyPainter(self.rig, zenith_rgb, horizon_rgb)
+
     def render(self, data: mujoco.MjData,
                out: StereoFrameBuffers | None = None) -> StereoFrameBuffers:
         """Render both cameras at the state in ``data`` (kinematics must be current).

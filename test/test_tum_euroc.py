@@ -83,10 +83,15 @@ def test_orbslam3_settings_parse_with_opencv(native: Path, tmp_path: Path) -> No
     fs = cv2.FileStorage(str(out / 'orbslam3_stereo.yaml'), cv2.FILE_STORAGE_READ)
     assert fs.isOpened()
     assert fs.getNode('File.version').string() == '1.0'
+    assert fs.getNode('Camera.type').string() == 'PinHole'
     assert fs.getNode('Camera1.fx').real() == 80.0 and fs.getNode('Camera2.cy').real() == 60.0
-    assert int(fs.getNode('Camera.width').real()) == 160
+    # ORB-SLAM3's Settings reads these with readParameter<int> / <float>: types matter
+    assert fs.getNode('Camera.width').isInt() and int(fs.getNode('Camera.width').real()) == 160
+    assert fs.getNode('Camera.height').isInt()
+    assert fs.getNode('Camera1.k1').isReal() and fs.getNode('Stereo.ThDepth').isReal()
     t_c1_c2 = fs.getNode('Stereo.T_c1_c2').mat()
     assert t_c1_c2.shape == (4, 4) and t_c1_c2[0, 3] == pytest.approx(0.52)
+    assert np.allclose(t_c1_c2[:3, :3], np.eye(3))
     fs.release()
 
 

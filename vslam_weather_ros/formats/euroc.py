@@ -54,7 +54,10 @@ def sensor_yaml(rig: StereoRig, camera: str, rate_hz: float) -> str:
 def orbslam3_settings(rig: StereoRig, rate_hz: float) -> str:
     """ORB-SLAM3 stereo settings (``File.version: "1.0"``) for the rectified pair.
 
-    ``Stereo.T_c1_c2`` is the right camera in the left camera's frame: a pure +x baseline.
+    ``PinHole`` with both cameras and ``Stereo.T_c1_c2`` (the right camera in the left camera's
+    frame: a pure +x baseline), as ORB-SLAM3's own EuRoC.yaml: its ``Rectified`` type would
+    skip the (identity) rectification maps, but stock ORB-SLAM3 1.0 crashes printing the
+    settings of a ``Rectified`` stereo pair (UZ-SLAMLab/ORB_SLAM3 issues #507, #677, PR #876).
     ``Stereo.ThDepth`` is in baselines (40 x 0.52 m ~ 21 m close/far threshold).
     """
     cams = ''.join(

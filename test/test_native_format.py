@@ -80,6 +80,7 @@ def test_in_place_writer_is_consistent_up_to_its_last_line(tmp_path: Path) -> No
     # Simulated kill: no close(), no sequence.yaml; what has lines must read back.
     seq = open_sequence(tmp_path / 'live')
     assert 1 <= len(seq) <= 6
+    assert seq.rig == meta.rig, 'sequence.yaml is written at the start, not only on close'
     np.testing.assert_array_equal(seq[0].left, textured_image(48, 64, 0))
     writer.abort()
 

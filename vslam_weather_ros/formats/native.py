@@ -485,6 +485,8 @@ class SequenceWriter:
         self._cam.write(','.join(CAMERA_COLUMNS) + '\n')
         self._rec.flush()
         self._cam.flush()
+        # The rig is known now: a recording killed before close() must still say its size.
+        self._write_meta(frame_count=0)
         self.frame_count = 0
         self._last_stamp: int | None = None
         self._max_pending = 4 * max(1, workers)
@@ -559,6 +561,12 @@ class SequenceWriter:
         self._rec.write(f'{VEHICLE_NAME}\t{item.stamp_ns}\t{_pose_text(body, chr(9))}\t{names}\n')
         self._cam.write(f'{item.stamp_ns},{_pose_text(cam, ",")}\n')
 
+    def _write_meta(self, *, frame_count: int) -> None:
+        meta = self.meta.to_yaml_dict(frame_count=frame_count, has_depth=self.write_depth)
+        tmp = self.work_dir / (META_FILE + '.tmp')
+        tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
+        os.replace(tmp, self.work_dir / META_FILE)
+
     def close(self) -> Path:
         """Finish every image, write ``sequence.yaml`` and move the folder into place."""
         if self._closed:
@@ -572,11 +580,7 @@ class SequenceWriter:
         self._pool.shutdown(wait=True)
         self._rec.close()
         self._cam.close()
-        meta = self.meta.to_yaml_dict(frame_count=self.frame_count,
-                                      has_depth=self.write_depth)
-        tmp = self.work_dir / (META_FILE + '.tmp')
-        tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
-        os.replace(tmp, self.work_dir / META_FILE)
+        self._write_meta(frame_count=self.frame_count)
         self._closed = True
         if self.atomic:
             old = None

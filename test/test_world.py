@@ -116,8 +116,11 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     ws_u, urban = _compiled('urban')
     _, terrain = _compiled('terrain')
     counts = _material_counts(urban)
-    assert counts['facade'] >= 80     # house bodies + gables: 40+ houses
+    assert counts['facade'] + counts['bungalow'] >= 40    # 40+ houses, 1 or 2 storeys
+    assert counts['bungalow'] >= 5
+    assert counts['gable'] == 2 * (counts['facade'] + counts['bungalow'])
     assert counts['roof'] >= 80
+    assert counts['shadow'] >= 60     # contact shadows under trees and parked cars
     assert counts['road_leg'] == len(ws_u.legs_ned)
     assert counts['sidewalk'] >= 40   # sidewalks and garden paths
     assert counts['paint'] >= 8       # parked cars
@@ -136,7 +139,7 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
 def test_houses_line_both_sides_of_every_leg() -> None:
     ws, m = _compiled('urban')
     facade = [i for i in range(m.ngeom) if m.material(max(m.geom_matid[i], 0)).name
-              .startswith('facade') and m.geom_size[i, 2] > 2.0]
+              .startswith(('facade', 'bungalow')) and m.geom_size[i, 2] > 1.2]
     pos = m.geom_pos[facade, :2]
     for (ax, ay), (bx, by) in ws.legs_ned:
         a, b = np.array([ax, -ay]), np.array([bx, -by])

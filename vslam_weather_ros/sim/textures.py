@@ -111,13 +111,18 @@ def road(rng: np.random.Generator, *, size: int = 512, width_m: float = 10.0,
     return img
 
 
+def siding(rng: np.random.Generator, wall: Color, size: int = 256) -> np.ndarray:
+    """Plain painted wall with horizontal siding boards (gables, garages)."""
+    img = colorize(wall, fbm(rng, size, beta=1.8), 0.12)
+    img *= 1.0 + 0.08 * (2.0 * fbm(rng, size, beta=0.5)[..., None] - 1.0)
+    img[::8, :] *= 0.88
+    return img
+
+
 def facade(rng: np.random.Generator, wall: Color, *, size: int = 256, floors: int = 2,
            columns: int = 3, trim: Color = (0.92, 0.92, 0.9)) -> np.ndarray:
     """House wall with a grid of framed windows (each face of a box gets one copy)."""
-    img = colorize(wall, fbm(rng, size, beta=1.8), 0.12)
-    img *= 1.0 + 0.08 * (2.0 * fbm(rng, size, beta=0.5)[..., None] - 1.0)
-    # Horizontal siding lines.
-    img[::8, :] *= 0.88
+    img = siding(rng, wall, size)
     glass = colorize((0.22, 0.28, 0.36), fbm(rng, size, beta=2.0), 0.45)
     cell_h = size // floors
     cell_w = size // columns

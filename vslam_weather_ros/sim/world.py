@@ -59,6 +59,9 @@ TERRAIN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = 
     ((-152.8, -38.9), (14.7, -44.5)),
 )
 
+#: Direction the sunlight travels (world/FLU, unit): from the south-west, 55 deg high.
+SUN_DIRECTION = np.array([0.45, 0.35, -0.82]) / np.linalg.norm([0.45, 0.35, -0.82])
+
 ROAD_WIDTH_M = 10.0
 SIDEWALK_WIDTH_M = 2.5
 CURB_HEIGHT_M = 0.12
@@ -154,8 +157,7 @@ def apply_visual_settings(spec: mujoco.MjSpec, extent_m: float, *,
     if sun:
         light = spec.worldbody.add_light(name='sun', type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
                                          castshadow=False)
-        direction = np.array([0.45, 0.35, -0.82])
-        light.dir = direction / np.linalg.norm(direction)
+        light.dir = SUN_DIRECTION
         light.pos = [0.0, 0.0, 200.0]
         light.diffuse = [0.75, 0.72, 0.66]
         light.ambient = [0.42, 0.44, 0.48]
@@ -354,6 +356,12 @@ class _UrbanBuilder(_Builder):
         for i, wall in enumerate(self.WALLS):
             self.material(f'facade{i}', self.texture(f'facade{i}', tx.facade(
                 rng, wall, floors=2, columns=int(rng.integers(3, 5)))))
+            self.material(f'bungalow{i}', self.texture(f'bungalow{i}', tx.facade(
+                rng, wall, floors=1, columns=int(rng.integers(3, 5)))))
+            self.material(f'gable{i}', self.texture(f'gable{i}', tx.siding(rng, wall)))
+        # Soft contact shadows (the sun casts none: shadow maps cost more than a frame on the
+        # CPU).  Transparent geoms write no depth, so the ground truth stays the ground.
+        self.material('shadow', rgba=(0.0, 0.0, 0.0, 0.32), specular=0.0)
         for i, roof in enumerate(self.ROOFS):
             self.material(f'roof{i}', self.texture(f'roof{i}', tx.roof_tiles(rng, roof)),
                           texrepeat=(0.5, 0.5), texuniform=True)
@@ -468,7 +476,8 @@ class _UrbanBuilder(_Builder):
                 continue
             w = rng.uniform(9.0, 14.0)    # along the road
             depth = rng.uniform(8.0, 11.0)
-            wall_h = rng.uniform(5.0, 6.8)
+            bungalow = rng.uniform() < 0.3
+            wall_h = rng.uniform(3.0, 3.6) if bungalow else rng.uniform(5.0, 6.8)
             setback = rng.uniform(14.0, 20.0)
             jitter = rng.uniform(-2.0, 2.0)
             tangent = np.array([normal[1], -normal[0]])
@@ -480,7 +489,8 @@ class _UrbanBuilder(_Builder):
                 continue
             self.occupied.add(foot)
             count += 1
-            facade = f'facade{int(rng.integers(len(self.WALLS)))}'
+            colour = int(rng.integers(len(self.WALLS)))
+            facade = f'bungalow{colour}' if bungalow else f'facade{colour}'
             roof = f'roof{int(rng.integers(len(self.ROOFS)))}'
             q = _yaw_quat(yaw)
             # Local house frame: x towards the road (front), y along the road.
@@ -495,9 +505,12 @@ class _UrbanBuilder(_Builder):
                 self.geom('box', (slab / 2, w / 2 + 0.4, 0.12),
                           (c[0] + off[0], c[1] + off[1], wall_h + rise / 2),
                           material=roof, quat=_quat_mul(q, tilt))
-            # Gable fill: a box under the roof ridge keeps the side view closed.
-            self.geom('box', (depth / 4, w / 2 - 0.05, rise / 2 * 0.9),
-                      (c[0], c[1], wall_h + rise * 0.45), material=facade, quat=q)
+            # Gable fill under the roof: two stepped boxes that stay inside the roof triangle
+            # (at half-width a the roof is rise * (1 - 2a / depth) above the eaves).
+            for frac_lo, frac_hi, half_w in ((0.0, 0.48, depth / 4), (0.48, 0.72, depth / 8)):
+                self.geom('box', (half_w, w / 2 - 0.05, rise * (frac_hi - frac_lo) / 2),
+                          (c[0], c[1], wall_h + rise * (frac_lo + frac_hi) / 2),
+                          material=f'gable{colour}', quat=q)
             front = c + np.array([math.cos(yaw), math.sin(yaw)]) * (depth / 2 + 0.02)
             side = np.array([-math.sin(yaw), math.cos(yaw)]) * rng.uniform(-w / 4, w / 4)
             self.geom('box', (0.05, 0.55, 1.1), (front[0] + side[0], front[1] + side[1], 1.1),
@@ -526,6 +539,7 @@ class _UrbanBuilder(_Builder):
 
     def tree(self, rng: np.random.Generator, p: np.ndarray, h: float, z0: float = 0.0) -> None:
         trunk_h = h * 0.45
+        self.contact_shadow(p, h * 0.3, trunk_h + h * 0.25, z0)
         self.geom('cylinder', (0.18 * h / 6, trunk_h / 2), (p[0], p[1], z0 + trunk_h / 2),
                   material='bark')
         leaf = f'leaf{int(rng.integers(3))}'
@@ -536,6 +550,12 @@ class _UrbanBuilder(_Builder):
             off = rng.uniform(-0.5, 0.5, 2) * r
             self.geom('ellipsoid', (r * 0.7, r * 0.7, r * 0.8),
                       (p[0] + off[0], p[1] + off[1], z0 + trunk_h + r * 1.6), material=leaf)
+
+    def contact_shadow(self, p: np.ndarray, radius: float, height: float, z0: float) -> None:
+        """A dark translucent disc on the ground where the sun would drop an object's shadow."""
+        shift = height * SUN_DIRECTION[:2] / -SUN_DIRECTION[2]
+        self.geom('cylinder', (radius, 0.002, 0), (p[0] + shift[0], p[1] + shift[1], z0 + 0.015),
+                  material='shadow')
 
     def street_furniture(self) -> None:
         """Parked cars, street lights, signs and street trees along the curbs."""
@@ -566,6 +586,8 @@ class _UrbanBuilder(_Builder):
     def car(self, rng: np.random.Generator, c: np.ndarray, heading: float) -> None:
         paint = f'paint{int(rng.integers(len(self.CAR_COLORS)))}'
         q = _yaw_quat(heading)
+        self.geom('box', (2.4, 1.05, 0.002), (c[0] + 0.25, c[1] + 0.2, 0.036),
+                  material='shadow', quat=q)
         self.geom('box', (2.2, 0.9, 0.4), (c[0], c[1], 0.75), material=paint, quat=q)
         fwd = np.array([math.cos(heading), math.sin(heading)])
         cab = c - fwd * 0.3

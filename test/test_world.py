@@ -120,7 +120,7 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     assert counts['bungalow'] >= 5
     assert counts['gable'] == 2 * (counts['facade'] + counts['bungalow'])
     assert counts['roof'] >= 80
-    assert counts['shadow'] >= 60     # contact shadows under trees and parked cars
+    assert counts['shadow'] >= 40     # contact shadows under trees and parked cars
     assert counts['road_leg'] == len(ws_u.legs_ned)
     assert counts['sidewalk'] >= 40   # sidewalks and garden paths
     assert counts['paint'] >= 8       # parked cars

@@ -32,7 +32,7 @@ from vslam_weather_ros.cli.evaluate import cli_argv
 from vslam_weather_ros.errors import (
     EvaluationError, ParameterError, SequenceError, VslamWeatherError)
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
-from vslam_weather_ros.evaluation.report import write_report
+from vslam_weather_ros.evaluation.report import atomic_write_text, write_report
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
 from vslam_weather_ros.evaluation.trajectory import (
     read_bag, read_native_ground_truth, Trajectory, write_tum)
@@ -272,19 +272,14 @@ def run_sweep(options: SweepOptions) -> SweepResult:
     files = {
         'markdown': out / 'sweep.md', 'csv': out / 'sweep.csv', 'chart': out / 'sweep.png',
         'json': out / 'sweep.json'}
-    tmp = files['markdown'].with_name('.sweep.md.partial')
-    tmp.write_text(markdown_table(rows, title=title))
-    tmp.replace(files['markdown'])
+    atomic_write_text(files['markdown'], markdown_table(rows, title=title))
     write_csv(files['csv'], rows)
     bar_chart(files['chart'], rows, title=title)
-    tmp = files['json'].with_name('.sweep.json.partial')
-    tmp.write_text(json.dumps({'title': title, 'slam': options.slam,
-                               'max_frames': options.max_frames,
-                               'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
-                                         'paper_metric_m': r.paper_metric_m,
-                                         'coverage': r.coverage, 'path_m': r.path_m,
-                                         'note': r.note} for r in rows]}, indent=2) + '\n')
-    tmp.replace(files['json'])
+    summary = {'title': title, 'slam': options.slam, 'max_frames': options.max_frames,
+               'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
+                         'paper_metric_m': r.paper_metric_m, 'coverage': r.coverage,
+                         'path_m': r.path_m, 'note': r.note} for r in rows]}
+    atomic_write_text(files['json'], json.dumps(summary, indent=2) + '\n')
     return SweepResult(tuple(rows), files)
 
 

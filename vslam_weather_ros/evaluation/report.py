@@ -24,15 +24,17 @@ TOP_VIEW_NAME = 'top_view.png'
 ERROR_PLOT_NAME = 'error_over_distance.png'
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str) -> Path:
+    """Write via a hidden temporary name and rename: readers never see half a file."""
     tmp = path.with_name(f'.{path.name}.partial')
     tmp.write_text(text)
     tmp.replace(path)
+    return path
 
 
 def write_json(path: Path, result: EvaluationResult, extra: dict[str, Any] | None = None) -> Path:
     data = {**(extra or {}), **result.summary()}
-    _atomic_write_text(path, json.dumps(data, indent=2, allow_nan=True) + '\n')
+    atomic_write_text(path, json.dumps(data, indent=2, allow_nan=True) + '\n')
     return path
 
 
@@ -54,7 +56,8 @@ def write_per_frame_csv(path: Path, result: EvaluationResult) -> Path:
     return path
 
 
-def _pyplot():  # noqa: ANN202 - matplotlib module
+def pyplot():  # noqa: ANN201 - matplotlib.pyplot
+    """The pyplot module on the Agg backend (headless: CI has no display)."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -63,8 +66,18 @@ def _pyplot():  # noqa: ANN202 - matplotlib module
     return plt
 
 
+def save_figure(fig, path: Path) -> Path:  # noqa: ANN001 - matplotlib Figure
+    """Lay out, save atomically (temp name + rename) and free the figure."""
+    fig.tight_layout()
+    tmp = path.with_name(f'.{path.name}.partial.png')
+    fig.savefig(tmp)
+    pyplot().close(fig)
+    tmp.replace(path)
+    return path
+
+
 def plot_top_view(path: Path, result: EvaluationResult, title: str = '') -> Path:
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 6.0), dpi=100)
     gt_all = result.gt_all_positions_m
     ax.plot(gt_all[:, 0], gt_all[:, 1], color='0.75', lw=3, label='ground truth (all frames)')
@@ -81,16 +94,11 @@ def plot_top_view(path: Path, result: EvaluationResult, title: str = '') -> Path
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc='best')
     ax.set_title(title or 'top view')
-    fig.tight_layout()
-    tmp = path.with_name(f'.{path.name}.partial.png')
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_error_over_distance(path: Path, result: EvaluationResult, title: str = '') -> Path:
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.0, 3.6), dpi=100)
     ax.plot(result.distance_m, result.start_errors_m, color='tab:red',
             label='start-anchored (paper metric)')
@@ -105,12 +113,7 @@ def plot_error_over_distance(path: Path, result: EvaluationResult, title: str = 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title or f'coverage {100 * result.coverage:.1f} %')
-    fig.tight_layout()
-    tmp = path.with_name(f'.{path.name}.partial.png')
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)
 
 
 def write_report(out_dir: Path | str, result: EvaluationResult, *, title: str = '',

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Sequence
 
 from vslam_weather_ros.catalog import FAMILIES, parse_sequence_id
+from vslam_weather_ros.evaluation.report import pyplot, save_figure
 
 #: Podtikhov & Saveliev (2024), Table 3: ORB-SLAM3 stereo mean localisation error (m); None =
 #: tracking lost.  Keys are canonical catalog ids.
@@ -147,11 +148,9 @@ def write_csv(path: Path, rows: Sequence[SweepRow]) -> Path:
 
 def bar_chart(path: Path, rows: Sequence[SweepRow], *, title: str = '') -> Path:
     """Error per weather condition, urban and terrain bars side by side (log scale if wide)."""
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
     import numpy as np
+
+    plt = pyplot()
 
     ordered = _sorted(rows)
     labels: list[str] = []
@@ -189,9 +188,4 @@ def bar_chart(path: Path, rows: Sequence[SweepRow], *, title: str = '') -> Path:
     ax.set_title(title or 'localisation error per weather')
     ax.grid(axis='y', alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    tmp = path.with_name(f'.{path.name}.partial.png')
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)

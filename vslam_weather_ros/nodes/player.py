@@ -31,7 +31,7 @@ from std_srvs.srv import Trigger
 from vslam_weather_ros import catalog, paths
 from vslam_weather_ros.errors import CatalogError, ParameterError
 from vslam_weather_ros.frames import Pose
-from vslam_weather_ros.nodes.runtime import cli_args, run_node
+from vslam_weather_ros.nodes.runtime import cli_args, coerce_parameter, run_node
 from vslam_weather_ros.playback.prefetch import Prefetcher
 from vslam_weather_ros.playback.schedule import (LatenessStats, NS_PER_S, Pacer,
                                                  PlaybackOptions, Schedule, Slot)
@@ -113,20 +113,6 @@ class PlayerConfig:
 
 _FIELD_TYPES = {f.name: type(getattr(PlayerConfig, f.name, f.default))
                 for f in fields(PlayerConfig)}
-
-
-def _coerce(name: str, value: Any) -> Any:
-    """A parameter value of the declared kind, or ParameterError naming it."""
-    want = _FIELD_TYPES[name]
-    if want is bool and isinstance(value, bool):
-        return value
-    if want is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    if want is int and isinstance(value, int) and not isinstance(value, bool):
-        return value
-    if want is str and isinstance(value, str):
-        return value
-    raise ParameterError(f'parameter {name}: {value!r} is not a {want.__name__}')
 
 
 # ------------------------------------------------------------------------------------- CLI
@@ -271,7 +257,8 @@ class PlayerNode(Node):
         for f in fields(PlayerConfig):
             self.declare_parameter(f.name, f.default,
                                    ParameterDescriptor(dynamic_typing=True))
-            values[f.name] = _coerce(f.name, self.get_parameter(f.name).value)
+            value = self.get_parameter(f.name).value
+            values[f.name] = coerce_parameter(f.name, value, _FIELD_TYPES[f.name])
         return PlayerConfig(**values)
 
     def _open_source(self) -> FrameSource:

@@ -11,14 +11,14 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Callable, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
-from vslam_weather_ros.errors import VslamWeatherError
+from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 
 
 class RunnableNode(Protocol):
@@ -35,6 +35,23 @@ def cli_args(argv: Sequence[str] | None = None) -> list[str]:
 
 def parse_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
     return parser.parse_args(cli_args(argv))
+
+
+def coerce_parameter(name: str, value: Any, want: type) -> Any:
+    """A ROS parameter value as the config field's type, or ParameterError naming it.
+
+    Parameters are declared with dynamic typing (so ``-p rate:=1`` and ``rate:=1.0`` both work);
+    this is the one place that decides which values fit a field.
+    """
+    if want is bool and isinstance(value, bool):
+        return value
+    if want is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if want is int and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if want is str and isinstance(value, str):
+        return value
+    raise ParameterError(f'parameter {name}: {value!r} is not a {want.__name__}')
 
 
 def fail(prog: str, message: object) -> int:

@@ -37,7 +37,7 @@ from vslam_weather_ros.camera import CAMERAS, StereoRig
 from vslam_weather_ros.catalog import custom_sequence, parse_sequence_id, SequenceSpec
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.frames import body_ned_to_base_flu
-from vslam_weather_ros.nodes.runtime import run_node
+from vslam_weather_ros.nodes.runtime import coerce_parameter, run_node
 from vslam_weather_ros.ros import messages, qos
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig, SimFrame, Simulator
 from vslam_weather_ros.topics import FRAME_IDS, TOPICS
@@ -108,18 +108,6 @@ class SimNodeConfig:
         return SequenceSpec(spec.id, spec.world, spec.family, spec.level, weather)
 
 
-def _coerce(name: str, value: Any, want: type) -> Any:
-    if want is bool and isinstance(value, bool):
-        return value
-    if want is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    if want is int and isinstance(value, int) and not isinstance(value, bool):
-        return value
-    if want is str and isinstance(value, str):
-        return value
-    raise ParameterError(f'parameter {name}: {value!r} is not a {want.__name__}')
-
-
 class SimNode(Node):
     """Drives the simulator and publishes every capture; :meth:`run` is the loop."""
 
@@ -129,7 +117,8 @@ class SimNode(Node):
         values = {}
         for f in fields(SimNodeConfig):
             self.declare_parameter(f.name, f.default, dyn)
-            values[f.name] = _coerce(f.name, self.get_parameter(f.name).value, type(f.default))
+            value = self.get_parameter(f.name).value
+            values[f.name] = coerce_parameter(f.name, value, type(f.default))
         self.config = SimNodeConfig(**values)
         base = self.config.sequence(None).weather
         for name in PARAMETER_NAMES:
@@ -172,7 +161,7 @@ class SimNode(Node):
     @staticmethod
     def _weather_from(values: dict[str, Any]) -> WeatherParams:
         return WeatherParams.from_mapping(
-            {n: _coerce(n, v, float) for n, v in values.items()})
+            {n: coerce_parameter(n, v, float) for n, v in values.items()})
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Weather changes are taken from the next frame; everything else needs a restart."""

@@ -31,7 +31,7 @@ from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import matrix_to_quat
 from vslam_weather_ros.sim.culling import FrustumCuller, lod_ranges
-from vslam_weather_ros.sim.world import SKY_FRACTION_OF_FAR
+from vslam_weather_ros.sim.world import SKY_FRACTION_OF_FAR, SKY_NUMERIC
 
 DEFAULT_CAMERAS: tuple[str, str] = ('left_camera', 'right_camera')
 
@@ -100,10 +100,9 @@ def depth_constants(model: mujoco.MjModel) -> tuple[np.float32, np.float32, floa
     return np.float32(-0.5 * c - 0.5), np.float32(-0.5 * d), float(far)
 
 
-#: Model numeric holding the sky gradient (zenith RGB, horizon RGB in 0..1).  When present the
-#: renderer paints the sky in numpy instead of drawing MuJoCo's skybox cube, which on a CPU
-#: rasteriser costs about as much as all the suburb's geometry (a full-screen textured pass).
-SKY_NUMERIC = 'sky_gradient_rgb'
+# When the model has the SKY_NUMERIC gradient the renderer paints the sky in numpy instead of
+# drawing MuJoCo's skybox cube, which on a CPU rasteriser costs about as much as all the
+# suburb's geometry (a full-screen textured pass).
 
 
 class SkyPainter:

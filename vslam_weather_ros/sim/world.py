@@ -2,8 +2,8 @@
 
 :func:`build_world` returns an uncompiled :class:`mujoco.MjSpec` holding world geometry only
 (ground, roads, houses, props, vegetation, sky, sun); the vehicle and its cameras are attached by
-the simulator.  Everything is seeded: the same ``(world, seed, weather)`` gives the same XML and
-the same compiled model.
+the simulator.  Everything is seeded: the same ``(world, seed, weather)`` gives the same
+compiled model (geoms, textures, heightfields, materials), bit for bit.
 
 World frame: MuJoCo's z-up world *is* the ROS ``map`` frame (FLU: x forward at the start pose,
 y left, z up).  AirSim NED coordinates map to it by ``(x, y, z)_ned = (x, -y, -z)_mujoco``; the
@@ -38,6 +38,9 @@ ZFAR_M = 5000.0
 #: Planar depth beyond this is sky (skybox >= 0.42 * ZFAR_M; all geometry lies closer).
 SKY_FRACTION_OF_FAR = 0.35
 SKY_DEPTH_M = SKY_FRACTION_OF_FAR * ZFAR_M
+#: Model numeric with the sky gradient (zenith RGB, horizon RGB in 0..1) that StereoRenderer
+#: paints in numpy instead of drawing the skybox cube.
+SKY_NUMERIC = 'sky_gradient_rgb'
 
 #: Road / corridor centre lines (NED x, y): the straight legs the simulator's car actually
 #: drives on the paper's step table (``simulator.route_legs_ned(drive_route(SimConfig(w)))``,
@@ -59,7 +62,8 @@ TERRAIN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = 
     ((-152.8, -38.9), (14.7, -44.5)),
 )
 
-#: Direction the sunlight travels (world/FLU, unit): from the south-west, 55 deg high.
+#: Direction the sunlight travels (world/FLU, unit): the sun stands in the south-east (NED x is
+#: north), 55 deg high.
 SUN_DIRECTION = np.array([0.45, 0.35, -0.82]) / np.linalg.norm([0.45, 0.35, -0.82])
 
 ROAD_WIDTH_M = 10.0
@@ -153,7 +157,7 @@ def apply_visual_settings(spec: mujoco.MjSpec, extent_m: float, *,
     spec.add_texture(name='sky', type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
                      builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=512, height=512,
                      rgb1=list(sky_top), rgb2=list(sky_horizon))
-    spec.add_numeric(name='sky_gradient_rgb', data=list(sky_top) + list(sky_horizon), size=6)
+    spec.add_numeric(name=SKY_NUMERIC, data=list(sky_top) + list(sky_horizon), size=6)
     if sun:
         light = spec.worldbody.add_light(name='sun', type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
                                          castshadow=False)

@@ -225,3 +225,32 @@ def test_culling_and_lod_change_almost_no_pixels(world: str) -> None:
     both = np.isfinite(a.left_depth_m) & np.isfinite(b.left_depth_m)
     assert np.mean(np.isfinite(a.left_depth_m) != np.isfinite(b.left_depth_m)) < 0.005
     assert np.median(np.abs(a.left_depth_m[both] - b.left_depth_m[both])) < 0.01
+
+
+@pytest.mark.parametrize('world', WORLDS)
+def test_world_pairs_are_stereo_consistent(world: str) -> None:
+    """On real world frames, SGBM disparity matches fx * B / depth (no view-dependent
+    texture effects breaking stereo): measured median 0.09-0.19 px at 400x300."""
+    rig = StereoRig.paper(400, 300)
+    ws = build_world(world, seed=1, width=400, height=300)
+    add_stereo_cameras(ws.spec.worldbody.add_body(name='rig', mocap=True), rig)
+    m = ws.spec.compile()
+    d = mujoco.MjData(m)
+    pos, yaw = route_poses_flu(ws, 3)[2]
+    d.mocap_pos[0] = pos
+    d.mocap_quat[0] = yaw_pitch_quat(yaw)
+    mujoco.mj_forward(m, d)
+    with StereoRenderer(m, rig) as renderer:
+        out = renderer.render(d)
+    left = cv2.cvtColor(out.left_rgb, cv2.COLOR_RGB2GRAY)
+    right = cv2.cvtColor(out.right_rgb, cv2.COLOR_RGB2GRAY)
+    sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=64, blockSize=5, P1=200,
+                                 P2=800, uniquenessRatio=10, mode=cv2.STEREO_SGBM_MODE_HH)
+    disparity = sgbm.compute(left, right).astype(np.float32) / 16.0
+    expected = rig.disparity_px(out.left_depth_m)
+    grad = cv2.magnitude(cv2.Sobel(left, cv2.CV_32F, 1, 0), cv2.Sobel(left, cv2.CV_32F, 0, 1))
+    valid = ((disparity > 0.5) & np.isfinite(expected) & (expected > 1.0) & (expected < 60)
+             & (grad > 20.0))
+    valid[:, :70] = False
+    assert valid.sum() > 8000
+    assert np.median(np.abs(disparity[valid] - expected[valid])) < 0.5

@@ -168,7 +168,7 @@ class StereoRenderer:
         image_hooks: called per camera on the final RGB, with its depth.
         cull: frustum/size culling on (the output differs only by geoms under ``min_px``).
             Level-of-detail switching (model geoms named ``*__lod<k>``) stays on regardless.
-        min_px: projected diameter/2 under which a geom is dropped.
+        min_px: projected bounding radius (pixels) under which a geom is dropped.
         sky_depth_m: planar depth beyond which a pixel is sky (``+inf``); default
             ``SKY_FRACTION_OF_FAR * far`` (the skybox is never nearer than 0.42 * far).
         max_geom: scene capacity (model geoms + hook geoms).

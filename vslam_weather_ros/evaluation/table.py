@@ -175,13 +175,19 @@ def bar_chart(path: Path, rows: Sequence[SweepRow], *, title: str = '') -> Path:
     top = max(finite) if finite else 1.0
     for k, world in enumerate(WORLD_ORDER):
         offs = x + (k - 0.5) * width
-        ax.bar(offs, values[world], width, label=world, color=colors[world])
+        bars = ax.bar(offs, values[world], width, label=world, color=colors[world])
+        ax.bar_label(bars, labels=['' if math.isnan(v) else f'{v:.2g}' for v in values[world]],
+                     fontsize=7, padding=1)
         for xi, is_lost in zip(offs, lost[world]):
             if is_lost:
                 ax.text(xi, top * (0.5 if log else 0.05), 'lost', rotation=90, ha='center',
                         va='bottom', fontsize=8, color=colors[world])
     if log:
+        from matplotlib.ticker import FormatStrFormatter
+
         ax.set_yscale('log')
+        ax.yaxis.set_major_formatter(FormatStrFormatter('%g'))
+        ax.yaxis.set_minor_formatter(FormatStrFormatter(''))
     ax.set_xticks(x)
     ax.set_xticklabels(labels, rotation=30, ha='right')
     ax.set_ylabel('mean position error (m)')

@@ -895,10 +895,11 @@ class _TerrainBuilder(_Builder):
         while placed < 70:
             x = rng.uniform(-200, 170)
             y = rng.uniform(-170, 80)
-            if _distance_to_legs(np.array(x), np.array(y), self.legs) < 9.0:
-                continue
+            clearance = float(_distance_to_legs(np.array(x), np.array(y), self.legs))
             z = float(self.height_at(np.array([x]), np.array([y]))[0])
             r = rng.uniform(0.4, 2.5) if rng.uniform() < 0.85 else rng.uniform(3.0, 6.0)
+            if clearance < 8.0 + r:  # the car drives up to ~3 m off the centre line
+                continue
             sq = rng.uniform(0.5, 0.9)
             self.geom('ellipsoid', (r, r * rng.uniform(0.6, 1.0), r * sq),
                       (x, y, z + r * sq * 0.3), material='rock',

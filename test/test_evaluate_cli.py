@@ -186,3 +186,16 @@ def test_installed_executable_and_bad_inputs(shared: dict, tmp_path: Path,
         assert message in res.stderr, (args, res.stderr)
         if code == 1:
             assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def test_ground_truth_from_a_recorded_bag(shared: dict, tmp_path: Path) -> None:
+    """``--gt`` may be a bag of the player's /ground_truth/odom (what the recorder writes)."""
+    gt_bag = write_bag(tmp_path / 'gt_bag', shared['gt'], topic='/ground_truth/odom')
+    est_bag = write_bag(tmp_path / 'est_bag', shared['est'])
+    out = tmp_path / 'r'
+    assert cli.main(['--gt', str(gt_bag), '--est', str(est_bag), '--out', str(out),
+                     '--no-plots']) == 0
+    data = json.loads((out / 'metrics.json').read_text())
+    expected = evaluate(shared['gt'], shared['est'])
+    assert data['paper_mean_error_m'] == pytest.approx(expected.paper_error_m, abs=1e-9)
+    assert not (out / 'top_view.png').exists()

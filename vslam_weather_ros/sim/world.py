@@ -354,7 +354,9 @@ class _UrbanBuilder(_Builder):
         rng = self.rng('materials')
         self.material('grass', self.texture('grass', tx.grass(rng, 512)), texrepeat=(0.25, 0.25),
                       texuniform=True)
-        self.texture('road', _road_texture(rng, self.weather))
+        # Its own stream: road cover may draw any number of samples without changing any
+        # other texture, so two weathers differ on the road only.
+        self.texture('road', _road_texture(self.rng('road'), self.weather))
         self.material('sidewalk', self.texture('sidewalk', tx.concrete(rng, 256)),
                       texrepeat=(0.4, 0.4), texuniform=True)
         for i, wall in enumerate(self.WALLS):

@@ -915,7 +915,9 @@ class _TerrainBuilder(_Builder):
                 continue
             z = float(self.height_at(np.array([x]), np.array([y]))[0])
             h = rng.uniform(6.0, 11.0)
-            self.geom('cylinder', (0.25, h * 0.25, 0), (x, y, z + h * 0.25), material='bark')
+            # The trunk reaches 2 m into the ground: far LOD tiles sit up to 1.6 m lower.
+            self.geom('cylinder', (0.25, h * 0.25 + 1.0, 0), (x, y, z + h * 0.25 - 1.0),
+                      material='bark')
             if rng.uniform() < 0.5:   # conifer
                 self.geom('ellipsoid', (h * 0.14, h * 0.14, h * 0.45), (x, y, z + h * 0.6),
                           material='needle')

@@ -13,6 +13,7 @@ from pathlib import Path
 import sys
 from typing import Sequence
 
+from vslam_weather_ros.cli.common import cli_argv, print_error
 from vslam_weather_ros.errors import EvaluationError, VslamWeatherError
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig, EvaluationResult
 from vslam_weather_ros.evaluation.report import format_summary, write_report
@@ -20,28 +21,6 @@ from vslam_weather_ros.evaluation.trajectory import load_trajectory, read_bag, T
 from vslam_weather_ros.topics import TOPICS
 
 PROG = 'evaluate'
-
-
-def strip_ros_args(argv: Sequence[str]) -> list[str]:
-    """Drop ``--ros-args ... [--]`` as ``rclpy.utilities.remove_ros_args`` does, without rclpy.
-
-    ``ros2 launch`` appends ``--ros-args -r __node:=...`` even to plain executables.
-    """
-    out: list[str] = []
-    inside = False
-    for arg in argv:
-        if arg == '--ros-args':
-            inside = True
-        elif inside and arg == '--':
-            inside = False
-        elif not inside:
-            out.append(arg)
-    return out
-
-
-def cli_argv(argv: Sequence[str] | None) -> list[str]:
-    """Program arguments without the program name and without ROS arguments."""
-    return strip_ros_args(list(sys.argv[1:] if argv is None else argv))
 
 
 def load_ground_truth(spec: str, *, data_root: str | None = None,
@@ -136,7 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         outcome = run(args, config)
     except VslamWeatherError as err:
-        print(f'{PROG}: error: {err}', file=sys.stderr, flush=True)
+        print_error(PROG, err)
         return 1
     print(format_summary(outcome.result), flush=True)
     for kind, path in outcome.files.items():

@@ -17,7 +17,7 @@ from typing import Sequence
 
 from tqdm import tqdm
 
-from vslam_weather_ros.cli.evaluate import cli_argv
+from vslam_weather_ros.cli.common import cli_argv, print_error
 from vslam_weather_ros.errors import ExportError, VslamWeatherError
 from vslam_weather_ros.export import default_output, export, ExportResult, open_source, Target
 from vslam_weather_ros.formats.bag import BagOptions
@@ -91,7 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         result = run(args)
     except VslamWeatherError as err:
-        print(f'{PROG}: error: {err}', file=sys.stderr, flush=True)
+        print_error(PROG, err)
         return 1
     extra = f', {result.messages} messages' if result.messages else ''
     dropped = f', {result.dropped} incomplete frames dropped' if result.dropped else ''

@@ -21,7 +21,7 @@ from typing import Sequence
 
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.catalog import custom_sequence, expand_ids, SequenceSpec
-from vslam_weather_ros.cli.evaluate import cli_argv
+from vslam_weather_ros.cli.common import cli_argv, print_error
 from vslam_weather_ros.errors import CatalogError, ParameterError, VslamWeatherError, WeatherError
 from vslam_weather_ros.generate import (generate_many, GenerationOptions, GenerationResult,
                                         parse_shard, shard_specs)
@@ -137,7 +137,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         specs = select(args)
         options = options_from(args)
     except (CatalogError, WeatherError, ParameterError) as err:
-        print(f'{PROG}: error: {err}', file=sys.stderr, flush=True)
+        print_error(PROG, err)
         return 2
     if not specs:
         print(f'{PROG}: shard {args.shard} has no sequences; nothing to do', flush=True)
@@ -153,10 +153,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         outcome = generate_many(
             specs, out_dir, options, jobs=args.jobs, progress=not args.no_progress,
             on_result=_report,
-            on_failure=lambda seq, why: print(f'{PROG}: error: {seq}: {why}', file=sys.stderr,
-                                              flush=True))
+            on_failure=lambda seq, why: print_error(PROG, f'{seq}: {why}'))
     except VslamWeatherError as err:
-        print(f'{PROG}: error: {err}', file=sys.stderr, flush=True)
+        print_error(PROG, err)
         return 1
     except KeyboardInterrupt:
         print(f'{PROG}: interrupted; unfinished sequences were discarded', file=sys.stderr,

@@ -28,7 +28,7 @@ import time
 from typing import Sequence
 
 from vslam_weather_ros.catalog import expand_ids, SequenceSpec
-from vslam_weather_ros.cli.evaluate import cli_argv
+from vslam_weather_ros.cli.common import cli_argv, print_error
 from vslam_weather_ros.errors import (
     EvaluationError, ParameterError, SequenceError, VslamWeatherError)
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
@@ -332,7 +332,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=not args.no_progress)
         result = run_sweep(options)
     except VslamWeatherError as err:
-        print(f'{PROG}: error: {err}', file=sys.stderr, flush=True)
+        print_error(PROG, err)
         return 1
     print(result.files['markdown'].read_text(), flush=True)
     for kind, path in result.files.items():

@@ -181,6 +181,17 @@ def test_render_is_deterministic_and_reuses_buffers() -> None:
     assert not np.array_equal(first.left_rgb, first.right_rgb)  # two distinct viewpoints
 
 
+def test_closing_one_renderer_leaves_another_intact() -> None:
+    model = _scene(_stereo_scene)
+    data = _place_rig(model, [1.0, 0.5, 0.0], yaw=0.1)
+    older = StereoRenderer(model, RIG)
+    with StereoRenderer(model, RIG) as newer:
+        before = newer.render(data).left_rgb.copy()
+        older.close()  # frees its MjrContext while the newer context is current
+        after = newer.render(data).left_rgb
+        assert np.array_equal(before, after), 'closing a renderer broke another one'
+
+
 class _MarkerHook:
     """Scene hook adding one emissive green sphere 6 m ahead of the rig, seen by both."""
 

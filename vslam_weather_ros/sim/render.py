@@ -311,6 +311,10 @@ class StereoRenderer:
     def close(self) -> None:
         """Free the GL resources (idempotent)."""
         if self._ctx is not None:
+            # MjrContext.free deletes GL objects of whatever context is current: make it ours,
+            # or closing one renderer would wipe the textures of another one alive beside it.
+            if self._gl is not None:
+                self._gl.make_current()
             self._ctx.free()
             self._ctx = None
         if self._gl is not None:

@@ -268,7 +268,12 @@ class RecorderNode(Node):
         code = 0
         try:
             while rclpy.ok(context=self.context):
-                executor.spin_once(timeout_sec=0.05)
+                try:
+                    executor.spin_once(timeout_sec=0.05)
+                except Exception:  # noqa: BLE001 - only a shutdown race is expected here
+                    if rclpy.ok(context=self.context):
+                        raise
+                    break  # SIGINT/SIGTERM invalidated the context under a running callback
                 self.recorder.flush_if_due()
                 if deadline is not None and time.monotonic() >= deadline:
                     break

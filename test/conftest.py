@@ -11,9 +11,9 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 200)
 os.environ.setdefault('MUJOCO_GL', 'egl')
 
-import pytest  # noqa: E402
-
 from test.helpers import installed_executable  # noqa: E402,F401
+
+import pytest  # noqa: E402
 
 
 @pytest.fixture(scope='session')

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from pathlib import Path
+from test.helpers import make_native_sequence
 
 import pytest
-
-from test.helpers import make_native_sequence
 from vslam_weather_ros import catalog, paths
 from vslam_weather_ros.errors import CatalogError, SequenceError, WeatherError
 from vslam_weather_ros.weather import WeatherParams
@@ -86,8 +85,8 @@ def test_resolve_and_list(tmp_path: Path) -> None:
     (tmp_path / 'terrain_fog_50.mcap').write_bytes(b'\x89MCAP0\r\n')
     (tmp_path / '.urban_fog_25.partial-1').mkdir()
     found = paths.list_local(tmp_path)
-    assert {k: v.kind for k, v in found.items()} == {'urban_default': 'native',
-                                                      'terrain_fog_50': 'bag'}
+    kinds = {k: v.kind for k, v in found.items()}
+    assert kinds == {'urban_default': 'native', 'terrain_fog_50': 'bag'}
     assert paths.resolve_sequence('urban_default', tmp_path).kind == 'native'
     with pytest.raises(SequenceError, match=r"'terrain_dust_50' not found under .*present: "
                                             r'terrain_fog_50, urban_default; make it with'):

@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from test.helpers import make_native_sequence, textured_image
 
 import numpy as np
 import pytest
-
-from test.helpers import make_native_sequence, textured_image
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SequenceError
 from vslam_weather_ros.formats import native
-from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter, open_sequence
-from vslam_weather_ros.frames import Pose, body_to_camera
+from vslam_weather_ros.formats.native import open_sequence, SequenceMeta, SequenceWriter
+from vslam_weather_ros.frames import body_to_camera, Pose
 
 
 def test_round_trip_is_bit_exact(tmp_path: Path) -> None:
@@ -150,7 +149,8 @@ def test_missing_image_and_missing_pose(tmp_path: Path) -> None:
     path = make_native_sequence(tmp_path / 'seq', frames=3)
     victim = sorted((path / 'images').iterdir())[1]
     victim.unlink()
-    with pytest.raises(SequenceError, match=rf'airsim_rec.txt:\d: image .*{victim.name} is missing'):
+    missing = rf'airsim_rec.txt:\d: image .*{victim.name} is missing'
+    with pytest.raises(SequenceError, match=missing):
         open_sequence(path)
     open_sequence(path, check_images=False)
     cam = path / 'camera_info.csv'

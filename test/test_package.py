@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
+import re
+from test.helpers import installed_executable
 import xml.etree.ElementTree as ET
 
 import pytest
-
-from test.helpers import installed_executable
 
 ROOT = Path(__file__).resolve().parents[1]
 

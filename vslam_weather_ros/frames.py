@@ -140,7 +140,7 @@ def base_flu_to_body_ned(T_map_base: Pose) -> Pose:  # noqa: N803
 
 
 def camera_to_body(T_ned_camera: Pose, mount_ned: np.ndarray) -> Pose:  # noqa: N803
-    """Left-camera pose (``camera_info.csv``) -> car pose. Camera axes are parallel to the car's."""
+    """Left-camera pose (``camera_info.csv``) -> car pose; camera axes parallel the car's."""
     mount = Pose(np.asarray(mount_ned, dtype=float), np.array([1.0, 0.0, 0.0, 0.0]))
     return T_ned_camera.compose(mount.inverse())
 

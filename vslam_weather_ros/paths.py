@@ -83,7 +83,7 @@ def list_local(root: Path) -> dict[str, LocatedSequence]:
 
 
 def resolve_sequence(seq_id: str, root: Path) -> LocatedSequence:
-    """Find a sequence or explain, in one line, where we looked, what is there and how to get it."""
+    """Find a sequence, or say in one line where we looked, what is there, how to get it."""
     located = locate(seq_id, root)
     if located is not None:
         return located

@@ -36,13 +36,12 @@ from typing import Any, Iterator, Sequence
 
 import cv2
 import numpy as np
-import yaml
-
 from vslam_weather_ros import __version__
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SequenceError
-from vslam_weather_ros.frames import Pose, body_to_camera, camera_to_body, quat_normalize
+from vslam_weather_ros.frames import body_to_camera, camera_to_body, Pose, quat_normalize
 from vslam_weather_ros.weather import WeatherParams
+import yaml
 
 REC_FILE = 'airsim_rec.txt'
 CAMERA_FILE = 'camera_info.csv'

@@ -710,8 +710,11 @@ def _subtract(pieces: list[tuple[float, float]],
 
 
 def _chord_excess(block: np.ndarray, step: int) -> float:
-    """Largest height (m) by which a tile's edges, subsampled by ``step``, rise above the
-    full-resolution edges (linear interpolation between kept samples, as MuJoCo draws them)."""
+    """Largest rise (m) of a tile's subsampled edges above its full-resolution edges.
+
+    Edges are subsampled by ``step`` and interpolated linearly between kept samples, as MuJoCo
+    draws a coarser heightfield; lowering the coarse tile by this much hides the seam.
+    """
     n = block.shape[0]
     full = np.arange(n)
     kept = full[::step]

@@ -45,8 +45,15 @@ class StereoRig:
 
     @classmethod
     def paper(cls, width: int = 800, height: int = 600) -> StereoRig:
-        """The paper's rig, at another resolution if asked (intrinsics scale with it)."""
-        return cls().scaled(width, height)
+        """The paper's rig rendered at another resolution: 90 deg horizontal FOV, square pixels.
+
+        MuJoCo renders square pixels from the camera's ``fovy`` alone, so at an aspect other
+        than 4:3 an anisotropic :meth:`scaled` (fx != fy) would describe images MuJoCo never
+        draws; here fx = fy = width / 2 and the vertical field of view follows the height.
+        """
+        focal = cls.fx * width / cls.width
+        return replace(cls(), width=int(width), height=int(height), fx=focal, fy=focal,
+                       cx=cls.cx * width / cls.width, cy=cls.cy * height / cls.height)
 
     def scaled(self, width: int, height: int) -> StereoRig:
         """Same field of view at another resolution: fx, fy, cx, cy scale with the image."""

@@ -75,6 +75,30 @@ def test_reuses_sequences_and_refuses_to_overwrite_a_report(builtin_sweep: dict,
     assert first['paper_mean_error_m'] == second['paper_mean_error_m']  # deterministic
 
 
+def test_shorter_existing_sequence_is_reported_not_silent(
+        builtin_sweep: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A 30-frame sequence reused for --max-frames 40 says so (stderr and the row's note)."""
+    out = tmp_path / 'longer'
+    args = ['--seqs', 'urban_default', '--data-root', str(builtin_sweep['data']), '--out',
+            str(out), '--max-frames', '40', '--no-progress']
+    assert sweep.main(args) == 0
+    assert 'only 30 of 40 frames present' in capsys.readouterr().err
+    (row,) = list(csv.DictReader((out / 'sweep.csv').open()))
+    assert row['note'] == 'only 30 of 40 frames present' and row['frames'] == '30'
+
+
+def test_unusable_out_folder_is_one_line(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    blocker = tmp_path / 'a_file'
+    blocker.write_text('x')
+    code = sweep.main(['--seqs', 'urban_default', '--data-root', str(tmp_path / 'd'),
+                       '--out', str(blocker / 'report'), '--no-progress'])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count('\n') == 1, err
+    assert f'--out {blocker / "report"}: cannot create the report folder' in err
+    assert not (tmp_path / 'd').exists()
+
+
 @pytest.mark.dds
 def test_external_slam_command_over_dds(builtin_sweep: dict, tmp_path: Path,
                                         ros_env: dict[str, str]) -> None:

@@ -240,7 +240,11 @@ def run_sweep(options: SweepOptions) -> SweepResult:
     existing = [out / name for name in REPORT_FILES if (out / name).exists()]
     if existing and not options.overwrite:
         raise EvaluationError(f'{existing[0]} exists; choose another --out or pass --overwrite')
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise EvaluationError(f'--out {out}: cannot create the report folder: '
+                              f'{err.strerror or err}') from err
     from tqdm import tqdm
 
     rows: list[SweepRow] = []
@@ -249,6 +253,13 @@ def run_sweep(options: SweepOptions) -> SweepResult:
         bar.set_postfix_str(spec.id)
         path = ensure_sequence(spec, options)
         gt = ground_truth(path, options.max_frames)
+        short = ''
+        if options.max_frames is not None and len(gt) < options.max_frames:
+            # A shorter sequence generated earlier is reused, not regenerated (never
+            # overwritten): say so, or its row would silently cover less route than the title.
+            short = f'only {len(gt)} of {options.max_frames} frames present'
+            print(f'{PROG}: warning: {path}: {short}; scoring those (remove it to regenerate)',
+                  file=sys.stderr, flush=True)
         seq_dir = out / spec.id
         seq_dir.mkdir(parents=True, exist_ok=True)
         if options.slam == 'builtin':
@@ -261,7 +272,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                 else 30.0
             est, stats = run_external(path, seq_dir, options, rate_hz)
             note = stats.get('note', '')
-        rows.append(_row(spec, gt, est, seq_dir, note))
+        rows.append(_row(spec, gt, est, seq_dir, '; '.join(n for n in (short, note) if n)))
         if options.progress:
             r = rows[-1]
             tqdm.write(f'{spec.id}: {r.cell()} m (coverage {100 * r.coverage:.0f} %, '

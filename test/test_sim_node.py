@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import fields
 from pathlib import Path
+import signal
 import subprocess
 from test.helpers import installed_executable, running
 from test.test_player import Probe, probe, STREAMS
@@ -18,6 +19,7 @@ from rcl_interfaces.srv import SetParameters
 import rclpy
 from rosgraph_msgs.msg import Clock
 from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.errors import ParameterError
 from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.nodes.sim import SimNodeConfig
 from vslam_weather_ros.ros.messages import image_to_numpy, msg_to_stamp_ns, odometry_to_pose
@@ -161,3 +163,29 @@ def test_config_yaml_mirrors_node_defaults() -> None:
     data = yaml.safe_load((ROOT / 'config' / 'sim.yaml').read_text())['sim']['ros__parameters']
     defaults = {f.name: f.default for f in fields(SimNodeConfig)}
     assert data == defaults
+
+
+def test_help_lists_parameters_and_stray_arguments_exit_2(ros_env: dict[str, str]) -> None:
+    exe = str(installed_executable('sim'))
+    shown = subprocess.run([exe, '--help'], env=ros_env, capture_output=True, text=True,
+                           timeout=30)
+    assert shown.returncode == 0 and 'seq:=' in shown.stdout and 'road_wetness' in shown.stdout
+    stray = subprocess.run([exe, '--seq', 'urban_default'], env=ros_env, capture_output=True,
+                           text=True, timeout=30)
+    assert stray.returncode == 2 and 'unrecognized arguments: --seq' in stray.stderr
+
+
+def test_sigterm_ends_with_the_report_not_a_traceback(ros_env: dict[str, str]) -> None:
+    topic = '/stereo/left/image_raw'
+    with probe({topic: STREAMS[topic]}) as p, sim_node(
+            {'width': 64, 'height': 48, 'wait_for_subscribers': 1}, ros_env) as proc:
+        assert p.wait(lambda: p.count(topic) >= 2, 60.0)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    assert 'Traceback' not in err, err
+    assert 'published' in out and 'route not finished' in out
+
+
+def test_negative_epoch_is_refused_before_anything_is_published() -> None:
+    with pytest.raises(ParameterError, match='epoch_ns'):
+        SimNodeConfig(epoch_ns=-1)

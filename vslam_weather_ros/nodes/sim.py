@@ -18,6 +18,7 @@ service says so.  A thin adapter: every decision is in the core.
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass, fields
 import threading
 import time
@@ -28,6 +29,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -37,7 +39,7 @@ from vslam_weather_ros.camera import CAMERAS, StereoRig
 from vslam_weather_ros.catalog import custom_sequence, parse_sequence_id, SequenceSpec
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.frames import body_ned_to_base_flu
-from vslam_weather_ros.nodes.runtime import coerce_parameter, run_node
+from vslam_weather_ros.nodes.runtime import coerce_parameter, parse_cli, run_node
 from vslam_weather_ros.ros import messages, qos
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig, SimFrame, Simulator
 from vslam_weather_ros.topics import FRAME_IDS, TOPICS
@@ -85,9 +87,10 @@ class SimNodeConfig:
 
     def __post_init__(self) -> None:
         qos.QosSpec.from_strings(self.qos, self.depth)
-        if self.max_frames < 0 or self.wait_for_subscribers < 0 or self.seed < 0:
-            raise ParameterError('parameters max_frames, wait_for_subscribers and seed must '
-                                 'be >= 0')
+        if (self.max_frames < 0 or self.wait_for_subscribers < 0 or self.seed < 0
+                or self.epoch_ns < 0):
+            raise ParameterError('parameters max_frames, wait_for_subscribers, seed and '
+                                 'epoch_ns must be >= 0')
         if self.custom and self.world not in ('urban', 'terrain'):
             raise ParameterError(f'parameter world: {self.world!r} is not urban or terrain')
 
@@ -230,9 +233,13 @@ class SimNode(Node):
                 started = time.monotonic()
                 self._loop(started)
                 for pub in (*self._image_pubs.values(), self._odom_pub):
-                    pub.wait_for_all_acked(Duration(seconds=2))
+                    if rclpy.ok(context=self.context):
+                        pub.wait_for_all_acked(Duration(seconds=2))
         except KeyboardInterrupt:
             pass
+        except _rclpy.RCLError:
+            if rclpy.ok(context=self.context):
+                raise  # a real failure; a SIGTERM shutdown mid-publish just ends the run
         finally:
             elapsed = time.monotonic() - started
             print(self.report(elapsed), flush=True)
@@ -278,7 +285,18 @@ class SimNode(Node):
         super().destroy_node()
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """No flags of its own: everything is a ROS parameter; ``--help`` lists them."""
+    names = ', '.join([f.name for f in fields(SimNodeConfig)] + list(PARAMETER_NAMES))
+    return argparse.ArgumentParser(
+        prog=PROG, description="Drive the paper's route in MuJoCo and publish the stereo "
+        'stream live (the topics of the player).',
+        epilog=f'parameters (--ros-args -p NAME:=VALUE; defaults in config/sim.yaml): {names}. '
+        'Example: sim --ros-args -p seq:=terrain_fog_50 -p realtime:=false')
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    parse_cli(build_parser(), argv)  # --help, or exit 2 on stray arguments, before DDS starts
     return run_node(lambda _rest: SimNode(), argv, prog=PROG)
 
 

@@ -210,7 +210,8 @@ def test_node_bad_parameters_are_one_line_exit_1(tmp_path, ros_env) -> None:
     for args, message in (
             (['--ros-args', '-p', 'max_features:=3'], 'max_features=3'),
             (['--ros-args', '-p', 'qos:=sometimes'], 'sometimes'),
-            (['--tum', str(existing)], 'refusing to overwrite')):
+            (['--tum', str(existing)], 'refusing to overwrite'),
+            (['--tum', str(existing / 'x.txt')], 'cannot write the trajectory')):
         res = subprocess.run([exe, *args], capture_output=True, text=True, env=ros_env,
                              timeout=60)
         assert res.returncode == 1, (args, res.stderr)

@@ -202,7 +202,11 @@ class TumWriter:
         if self.path.exists():
             raise EvaluationError(f'{self.path} exists; refusing to overwrite a trajectory')
         self._tmp = self.path.with_name(f'.{self.path.name}.partial')
-        self._file = self._tmp.open('w')
+        try:
+            self._file = self._tmp.open('w')
+        except OSError as err:
+            raise EvaluationError(f'{self.path}: cannot write the trajectory: '
+                                  f'{err.strerror or err}') from err
         self._file.write('# timestamp tx ty tz qx qy qz qw\n')
 
     def write(self, stamp_ns: int, position_m: Iterable[float],

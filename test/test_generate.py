@@ -144,6 +144,9 @@ def test_shards_split_the_catalog_deterministically() -> None:
     (['--weather', 'rain=2', '--world', 'urban'], 'outside [0, 1]'),
     (['--weather', 'rain=0.5'], '--weather needs --world'),
     (['--seq', 'urban_default', '--max-frames', '0'], '--max-frames'),
+    (['--seq', 'urban_default', '--rate', '0'], '--rate'),
+    (['--seq', 'urban_default', '--rate', 'nan'], '--rate'),
+    (['--seq', 'urban_default', '--epoch-ns', '-1'], '--epoch-ns'),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(argv: list[str], message: str,
                                                 capsys: pytest.CaptureFixture[str],

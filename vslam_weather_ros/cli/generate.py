@@ -22,10 +22,11 @@ from typing import Sequence
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.catalog import custom_sequence, expand_ids, SequenceSpec
 from vslam_weather_ros.cli.common import cli_argv, print_error
-from vslam_weather_ros.errors import CatalogError, ParameterError, VslamWeatherError, WeatherError
+from vslam_weather_ros.errors import (CatalogError, ParameterError, SceneError,
+                                      VslamWeatherError, WeatherError)
 from vslam_weather_ros.generate import (generate_many, GenerationOptions, GenerationResult,
                                         parse_shard, shard_specs)
-from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS
+from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig
 from vslam_weather_ros.weather import PARAMETER_NAMES, WeatherParams
 
 PROG = 'generate'
@@ -112,6 +113,12 @@ def options_from(args: argparse.Namespace) -> GenerationOptions:
         raise ParameterError(f'--seed {args.seed} must be >= 0')
     if args.jobs < 1:
         raise ParameterError(f'--jobs {args.jobs} must be >= 1')
+    try:  # the simulator's own check, so the range has one definition
+        SimConfig(world='urban', rate_hz=args.rate)
+    except SceneError as err:
+        raise ParameterError(f'--rate: {err}') from err
+    if args.epoch_ns < 0:
+        raise ParameterError(f'--epoch-ns {args.epoch_ns} must be >= 0 (ROS time starts at 0)')
     if args.overwrite and args.skip_existing:
         raise ParameterError('--overwrite and --skip-existing exclude each other')
     return GenerationOptions(seed=args.seed, rig=StereoRig.paper(args.width, args.height),

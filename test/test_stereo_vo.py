@@ -220,3 +220,35 @@ def test_node_bad_parameters_are_one_line_exit_1(tmp_path, ros_env) -> None:
     res = subprocess.run([exe, '--depth', 'many'], capture_output=True, text=True, env=ros_env,
                          timeout=60)
     assert res.returncode == 2 and '--depth' in res.stderr
+
+
+def test_offline_cli_writes_the_same_trajectory_as_the_core(tmp_path) -> None:
+    """``stereo_vo --path DIR --tum FILE``: the issue's offline mode, no DDS, same VO code."""
+    from vslam_weather_ros.evaluation.trajectory import read_tum
+    from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter
+    from vslam_weather_ros.frames import base_flu_to_body_ned
+    from vslam_weather_ros.nodes import stereo_vo as node
+    from vslam_weather_ros.vo.stereo_vo import run_sequence
+
+    stamps, T = corridor_drive(12)  # noqa: N806
+    seq = tmp_path / 'corridor'
+    with SequenceWriter(seq, meta=SequenceMeta(sequence_id='corridor', rig=RIG)) as writer:
+        for i, (stamp, t) in enumerate(zip(stamps, T)):
+            T_map_base = Pose(t[:3, 3], matrix_to_quat(t[:3, :3]))  # noqa: N806
+            writer.write(int(stamp), render(t, 'left', noise_seed=2 * i),
+                         render(t, 'right', noise_seed=2 * i + 1),
+                         base_flu_to_body_ned(T_map_base))
+    tum = tmp_path / 'vo.txt'
+    assert node.main(['stereo_vo', '--path', str(seq), '--tum', str(tum)]) == 0
+    est = read_tum(tum)
+    core = run_sequence(str(seq)).trajectory()
+    assert np.array_equal(est.stamps_ns, core.stamps_ns) and len(est) == 12
+    assert np.allclose(est.positions_m, core.positions_m, atol=1e-8)
+    gt = Trajectory(stamps, T[:, :3, 3], matrix_to_quat(T[:, :3, :3]))
+    assert evaluate(gt, est).paper_error_m < 0.05  # 3.3 m of corridor
+    before = tum.read_text()
+    assert node.main(['stereo_vo', '--path', str(seq), '--tum', str(tum)]) == 1
+    assert tum.read_text() == before
+    assert node.main(['stereo_vo', '--path', str(tmp_path / 'none'),
+                      '--tum', str(tmp_path / 'x.txt')]) == 1
+    assert not list(tmp_path.glob('*x.txt*'))  # a failed run leaves no (partial) trajectory

@@ -95,27 +95,12 @@ def ground_truth(path: Path, max_frames: int | None) -> Trajectory:
 # --------------------------------------------------------------------------- SLAM runners
 
 def run_builtin(path: Path, options: SweepOptions) -> tuple[Trajectory | None, dict]:
-    from vslam_weather_ros.vo.stereo_vo import run_sequence, StereoVoConfig
+    from vslam_weather_ros.vo.stereo_vo import config_from_yaml, run_sequence, StereoVoConfig
 
-    config = _load_vo_config(options.vo_params) if options.vo_params else StereoVoConfig()
+    config = config_from_yaml(options.vo_params) if options.vo_params else StereoVoConfig()
     run = run_sequence(str(path), config, max_frames=options.max_frames)
     traj = run.trajectory()
     return (traj if len(traj) else None), run.stats
-
-
-def _load_vo_config(path: str):  # noqa: ANN202 - StereoVoConfig
-    """VO parameters from a ``config/stereo_vo.yaml``-style file (node-only keys ignored)."""
-    import yaml
-
-    from vslam_weather_ros.vo.stereo_vo import StereoVoConfig
-
-    try:
-        params = dict(yaml.safe_load(Path(path).read_text())['stereo_vo']['ros__parameters'])
-    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
-        raise ParameterError(f'--vo-params {path}: need a stereo_vo.yaml-style file '
-                             f'(stereo_vo: ros__parameters: ...): {err}') from err
-    names = set(StereoVoConfig.__dataclass_fields__)
-    return StereoVoConfig.from_mapping({k: v for k, v in params.items() if k in names})
 
 
 def _executable(name: str) -> str:

@@ -217,6 +217,12 @@ class TumWriter:
                          f'{q[1]:.9f} {q[2]:.9f} {q[3]:.9f} {q[0]:.9f}\n')
         self._file.flush()
 
+    def abort(self) -> None:
+        """Drop the partial file (an offline run that failed leaves no trajectory)."""
+        if not self._file.closed:
+            self._file.close()
+        self._tmp.unlink(missing_ok=True)
+
     def close(self) -> Path:
         if not self._file.closed:
             self._file.close()

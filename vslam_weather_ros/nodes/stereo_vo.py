@@ -62,7 +62,58 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--qos', choices=sorted(qos.RELIABILITIES),
                    help='subscription reliability (default reliable)')
     p.add_argument('--depth', type=int, help='subscription history depth')
+    off = p.add_argument_group(
+        'offline mode', 'run the same VO on a native sequence without DDS (fast, deterministic)')
+    src = off.add_mutually_exclusive_group()
+    src.add_argument('--path', metavar='DIR', help='native sequence folder')
+    src.add_argument('--seq', metavar='ID', help='sequence id under the data root')
+    off.add_argument('--data-root', metavar='DIR',
+                     help='where --seq looks ($VSLAM_WEATHER_DATA, XDG)')
+    off.add_argument('--max-frames', type=int, metavar='N', help='only the first N pairs')
+    off.add_argument('--vo-params', metavar='YAML',
+                     help='stereo_vo.yaml-style VO parameters (default: the built-in ones)')
     return p
+
+
+def run_offline(args: argparse.Namespace) -> int:
+    """``--path``/``--seq``: no rclpy, no DDS; the TUM file is the output."""
+    from vslam_weather_ros.errors import SequenceError, VslamWeatherError
+    from vslam_weather_ros.paths import data_root, resolve_sequence
+    from vslam_weather_ros.vo.stereo_vo import config_from_yaml, run_sequence
+
+    try:
+        if args.max_frames is not None and args.max_frames < 1:
+            raise ParameterError(f'--max-frames {args.max_frames}: must be >= 1')
+        path = args.path
+        if args.seq is not None:
+            located = resolve_sequence(args.seq, data_root(args.data_root))
+            if located.kind != 'native':
+                raise SequenceError(f'{located.path}: offline mode needs a native sequence '
+                                    f'folder (convert the bag with `export --to native`)')
+            path = str(located.path)
+        config = config_from_yaml(args.vo_params) if args.vo_params else StereoVoConfig()
+        tum = TumWriter(args.tum_path) if args.tum_path else None
+        try:
+            run = run_sequence(path, config, max_frames=args.max_frames)
+        except BaseException:
+            if tum is not None:
+                tum.abort()
+            raise
+        if tum is not None:
+            for res in run.results:
+                if res.T_map_base is not None:
+                    tum.write(res.stamp_ns, res.T_map_base.position, res.T_map_base.quat_wxyz)
+            tum.close()
+    except VslamWeatherError as err:
+        print(f'{PROG}: error: {err}', file=sys.stderr, flush=True)
+        return 1
+    stats = run.stats
+    posed = sum(r.T_map_base is not None for r in run.results)
+    out = f', TUM -> {args.tum_path}' if args.tum_path else ''
+    print(f'stereo_vo offline: {path}: {stats["frames"]} pairs, {posed} poses, '
+          f'{stats["lost"]} lost, {stats["keyframes"]} keyframes, '
+          f'{stats["ms_per_frame"]:.1f} ms/pair{out}', flush=True)
+    return 0
 
 
 def _declared_value(node: Node, name: str, default: Any) -> Any:
@@ -195,6 +246,8 @@ class StereoVoNode(Node):
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(cli_args(argv))
+    if args.path is not None or args.seq is not None:
+        return run_offline(args)
     return run_node(lambda _rest: StereoVoNode(args), argv, prog=PROG)
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 import enum
+from pathlib import Path
 import time
 from typing import Any, Callable, Iterable, Mapping
 
@@ -379,3 +380,20 @@ def run_sequence(path: str, config: StereoVoConfig | None = None, *,
             yield seq.records[i].stamp_ns, left, right
 
     return run_frames(seq.rig, frames(), config, on_frame)
+
+
+def config_from_yaml(path: str) -> StereoVoConfig:
+    """VO parameters from a ``config/stereo_vo.yaml``-style file (node-only keys ignored).
+
+    The offline runs (``stereo_vo --path``, ``sweep --vo-params``) read the same file the node
+    gets with ``--params-file``, so one tuning serves both.
+    """
+    import yaml
+
+    try:
+        params = dict(yaml.safe_load(Path(path).read_text())['stereo_vo']['ros__parameters'])
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
+        raise ParameterError(f'--vo-params {path}: need a stereo_vo.yaml-style file '
+                             f'(stereo_vo: ros__parameters: ...): {err}') from err
+    names = {f.name for f in fields(StereoVoConfig)}
+    return StereoVoConfig.from_mapping({k: v for k, v in params.items() if k in names})

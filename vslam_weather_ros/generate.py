@@ -16,6 +16,7 @@ is spread over a SLURM array or a Kubernetes indexed Job (``docs/simulation.md``
 from __future__ import annotations
 
 from concurrent.futures import as_completed, ProcessPoolExecutor
+import contextlib
 from dataclasses import asdict, dataclass, field, replace
 import functools
 import multiprocessing
@@ -29,8 +30,14 @@ from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.catalog import SequenceSpec
 from vslam_weather_ros.errors import ParameterError, SequenceError, VslamWeatherError
 from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter
+from vslam_weather_ros.frames import Pose
+from vslam_weather_ros.sim.camera_workers import CameraProcesses
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, drive_route, SimConfig, Simulator
 from vslam_weather_ros.weather import WeatherParams
+
+
+#: llvmpipe threads when both cameras render in this process (LP_NUM_THREADS, if unset).
+IN_PROCESS_LP_THREADS = 2
 
 
 @dataclass(frozen=True)
@@ -49,6 +56,9 @@ class GenerationOptions:
         write_depth: also write ``depth/`` (uint16 PNG, millimetres).
         png_level: zlib level 0-9 of the RGB PNGs.
         workers: PNG encoder threads per sequence.
+        camera_processes: render the left and right camera in two processes (one per core,
+            :mod:`~vslam_weather_ros.sim.camera_workers`); same bytes as one process, ~1.7x
+            the frames/s on 2 cores.  Ignored with an injected ``sim_factory`` (tests).
     """
 
     seed: int = 0
@@ -61,6 +71,7 @@ class GenerationOptions:
     write_depth: bool = False
     png_level: int = 1
     workers: int = 2
+    camera_processes: bool = True
 
     def sim_config(self, spec: SequenceSpec, *, render: bool = True) -> SimConfig:
         return SimConfig(world=spec.world, seed=self.seed, weather=spec.weather, rig=self.rig,
@@ -158,29 +169,54 @@ def generate_sequence(spec: SequenceSpec, out_dir: str | os.PathLike[str],
     total = opts.max_frames if opts.max_frames is not None else None
     if total is None and progress and sim_factory is Simulator:
         total = _route_frame_count(config)
+    parallel = opts.camera_processes and sim_factory is Simulator
+    if not parallel:
+        # llvmpipe reads it when the first GL context is made: 2 threads share the fragment
+        # work, the encoder threads take what is left (docs/simulation.md, Throughput).
+        os.environ.setdefault('LP_NUM_THREADS', str(IN_PROCESS_LP_THREADS))
     from tqdm import tqdm
 
     start = time.perf_counter()
     length_m = 0.0
     previous = None
-    with sim_factory(config) as sim, SequenceWriter(
+    with contextlib.ExitStack() as stack:
+        cameras = (stack.enter_context(CameraProcesses(
+            config, png_level=opts.png_level, write_depth=opts.write_depth))
+            if parallel else None)
+        sim = stack.enter_context(sim_factory(replace(config, render=not parallel)))
+        writer = stack.enter_context(SequenceWriter(
             path, meta=_meta(spec, opts, sim), overwrite=opts.overwrite,
-            png_level=opts.png_level, write_depth=opts.write_depth,
-            workers=opts.workers) as writer, tqdm(
-                total=total, unit='frame', desc=spec.id, disable=not progress,
-                position=progress_position, leave=progress_position is None,
-                dynamic_ncols=True) as bar:
+            png_level=opts.png_level, write_depth=opts.write_depth, workers=opts.workers))
+        bar = stack.enter_context(tqdm(
+            total=total, unit='frame', desc=spec.id, disable=not progress,
+            position=progress_position, leave=progress_position is None, dynamic_ncols=True))
         setup_s = time.perf_counter() - start
+        poses: dict[int, tuple[int, Pose]] = {}
+
+        def store(index: int, left: bytes, right: bytes, left_depth: bytes | None,
+                  right_depth: bytes | None) -> None:
+            stamp_ns, pose = poses.pop(index)
+            writer.write_encoded(stamp_ns, left, right, pose, left_depth, right_depth)
+            bar.update(1)
+
         for frame in sim:
-            buf = frame.buffers
-            writer.write(frame.stamp_ns, buf.left_rgb, buf.right_rgb, frame.T_ned_body,
-                         buf.left_depth_m if opts.write_depth else None,
-                         buf.right_depth_m if opts.write_depth else None)
+            if cameras is not None:
+                poses[frame.index] = (frame.stamp_ns, frame.T_ned_body)
+                cameras.submit(frame.index, sim.state())
+                while cameras.pending > cameras.in_flight:
+                    store(*cameras.collect())
+            else:
+                buf = frame.buffers
+                writer.write(frame.stamp_ns, buf.left_rgb, buf.right_rgb, frame.T_ned_body,
+                             buf.left_depth_m if opts.write_depth else None,
+                             buf.right_depth_m if opts.write_depth else None)
+                bar.update(1)
             position = frame.T_ned_body.position
             if previous is not None:
                 length_m += float(((position - previous) ** 2).sum() ** 0.5)
             previous = position
-            bar.update(1)
+        while cameras is not None and cameras.pending:
+            store(*cameras.collect())
         frames = writer.frame_count
         writer.meta = replace(writer.meta, extra={**writer.meta.extra,
                                                   'route': _route_summary(sim, length_m, frames)})
@@ -257,6 +293,8 @@ def generate_many(specs: Sequence[SequenceSpec], out_dir: str | os.PathLike[str]
             except VslamWeatherError as err:
                 failed(spec.id, err)
         return BatchOutcome(tuple(results), tuple(failures))
+    # Sequences in parallel already fill the cores: each renders its cameras in-process.
+    opts = replace(opts, camera_processes=False)
     # spawn: a fresh interpreter per worker, no GL/EGL state inherited from the parent.
     context = multiprocessing.get_context('spawn')
     with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=context) as pool:

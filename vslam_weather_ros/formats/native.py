@@ -39,6 +39,7 @@ import numpy as np
 from vslam_weather_ros import __version__
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SequenceError
+from vslam_weather_ros.formats import png
 from vslam_weather_ros.frames import body_to_camera, camera_to_body, Pose, quat_normalize
 from vslam_weather_ros.weather import WeatherParams
 import yaml
@@ -259,11 +260,11 @@ def read_png_rgb(path: Path) -> np.ndarray:
 
 
 def encode_png_rgb(rgb: np.ndarray, level: int = 1) -> bytes:
-    ok, buf = cv2.imencode('.png', cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_PNG_COMPRESSION, level])
-    if not ok:
-        raise SequenceError('PNG encoding failed')
-    return buf.tobytes()
+    """PNG bytes of a uint8 HxWx3 RGB image (:mod:`.png`: ISA-L deflate, ~6x libpng's speed)."""
+    try:
+        return png.encode_rgb8(rgb, level)
+    except ValueError as err:
+        raise SequenceError(f'PNG encoding failed: {err}') from err
 
 
 def depth_to_png_mm(depth_m: np.ndarray) -> np.ndarray:
@@ -502,30 +503,63 @@ class SequenceWriter:
 
     def _encode_to(self, path: Path, image: np.ndarray, depth: bool) -> None:
         if depth:
-            ok, buf = cv2.imencode('.png', depth_to_png_mm(image),
-                                   [cv2.IMWRITE_PNG_COMPRESSION, self.png_level])
-            data = buf.tobytes() if ok else b''
+            data = png.encode_grey16(depth_to_png_mm(image), self.png_level)
         else:
             data = encode_png_rgb(image, self.png_level)
+        self._store(path, data)
+
+    @staticmethod
+    def _store(path: Path, data: bytes) -> None:
         tmp = path.with_name(path.name + '.tmp')
         tmp.write_bytes(data)
         os.replace(tmp, path)
 
-    def write(self, stamp_ns: int, left_rgb: np.ndarray, right_rgb: np.ndarray,
-              T_ned_body: Pose, left_depth_m: np.ndarray | None = None,  # noqa: N803
-              right_depth_m: np.ndarray | None = None) -> None:
-        """Queue one stereo frame; arrays are copied, so callers may reuse their buffers."""
+    def _check_stamp(self, stamp_ns: int) -> int:
         if self._closed:
             raise SequenceError(f'{self.path}: writer is closed')
         stamp_ns = int(stamp_ns)
         if self._last_stamp is not None and stamp_ns <= self._last_stamp:
             raise SequenceError(f'{self.path}: stamp {stamp_ns} not after {self._last_stamp}')
+        return stamp_ns
+
+    def _queue(self, stamp_ns: int, T_ned_body: Pose,  # noqa: N803
+               futures: list[Future[None]]) -> None:
+        self._last_stamp = stamp_ns
+        self._pending.append(_Pending(stamp_ns, T_ned_body, futures))
+        self.frame_count += 1
+        self._flush_done(block=len(self._pending) > self._max_pending)
+
+    def write_encoded(self, stamp_ns: int, left_png: bytes, right_png: bytes,
+                      T_ned_body: Pose, left_depth_png: bytes | None = None,  # noqa: N803
+                      right_depth_png: bytes | None = None) -> None:
+        """Queue one stereo frame whose PNGs were encoded elsewhere (camera processes).
+
+        The bytes must be PNGs of the rig's size (RGB8; depth uint16 mm), e.g. from
+        :func:`encode_png_rgb`; they are stored as given, with the same ordering and
+        atomicity as :meth:`write`.
+        """
+        stamp_ns = self._check_stamp(stamp_ns)
+        jobs = [(self.work_dir / IMAGE_DIR / image_name('left', stamp_ns), left_png),
+                (self.work_dir / IMAGE_DIR / image_name('right', stamp_ns), right_png)]
+        if self.write_depth and left_depth_png is not None and right_depth_png is not None:
+            jobs += [(self.work_dir / DEPTH_DIR / image_name('left', stamp_ns), left_depth_png),
+                     (self.work_dir / DEPTH_DIR / image_name('right', stamp_ns),
+                      right_depth_png)]
+        for _, data in jobs:
+            if bytes(data[:8]) != png.PNG_SIGNATURE:
+                raise SequenceError(f'{self.path}: write_encoded got bytes that are not a PNG')
+        self._queue(stamp_ns, T_ned_body, [self._pool.submit(self._store, *job) for job in jobs])
+
+    def write(self, stamp_ns: int, left_rgb: np.ndarray, right_rgb: np.ndarray,
+              T_ned_body: Pose, left_depth_m: np.ndarray | None = None,  # noqa: N803
+              right_depth_m: np.ndarray | None = None) -> None:
+        """Queue one stereo frame; arrays are copied, so callers may reuse their buffers."""
+        stamp_ns = self._check_stamp(stamp_ns)
         shape = (self.meta.rig.height, self.meta.rig.width, 3)
         for name, img in (('left', left_rgb), ('right', right_rgb)):
             if img.shape != shape or img.dtype != np.uint8:
                 raise SequenceError(f'{self.path}: {name} image is {img.shape} {img.dtype}, '
                                     f'expected {shape} uint8')
-        self._last_stamp = stamp_ns
         jobs: list[tuple[Path, np.ndarray, bool]] = [
             (self.work_dir / IMAGE_DIR / image_name('left', stamp_ns), left_rgb.copy(), False),
             (self.work_dir / IMAGE_DIR / image_name('right', stamp_ns), right_rgb.copy(), False),
@@ -534,10 +568,8 @@ class SequenceWriter:
             for cam, depth in (('left', left_depth_m), ('right', right_depth_m)):
                 jobs.append((self.work_dir / DEPTH_DIR / image_name(cam, stamp_ns),
                              np.array(depth, copy=True), True))
-        futures = [self._pool.submit(self._encode_to, *job) for job in jobs]
-        self._pending.append(_Pending(stamp_ns, T_ned_body, futures))
-        self.frame_count += 1
-        self._flush_done(block=len(self._pending) > self._max_pending)
+        self._queue(stamp_ns, T_ned_body, [self._pool.submit(self._encode_to, *job)
+                                           for job in jobs])
 
     def _flush_done(self, *, block: bool) -> None:
         """Append lines, in order, for frames whose files are all on disk."""

@@ -286,6 +286,19 @@ class StereoRenderer:
             self._render_one(data, cam, cid, name, rgb, depth, index)
         return out
 
+    def render_camera(self, data: mujoco.MjData, index: int, rgb: np.ndarray,
+                      depth_m: np.ndarray) -> None:
+        """Render one camera (0 = left, 1 = right) into ``rgb`` / ``depth_m`` in place.
+
+        What :meth:`render` does for each camera; a process that renders only one camera of
+        the pair (parallel generation, one camera per core) calls this.
+        """
+        if self._ctx is None:
+            raise SceneError('StereoRenderer.render_camera() called after close()')
+        self._gl.make_current()
+        self._render_one(data, self._cams[index], self._cam_ids[index],
+                         self.camera_names[index], rgb, depth_m, index)
+
     def _render_one(self, data: mujoco.MjData, cam: mujoco.MjvCamera, cid: int, name: str,
                     rgb: np.ndarray, depth: np.ndarray, index: int) -> None:
         mujoco.mjv_updateScene(self.model, data, self._option, None, cam,
@@ -335,8 +348,11 @@ class StereoRenderer:
 
 
 def yaw_pitch_quat(yaw_rad: float, pitch_rad: float = 0.0) -> np.ndarray:
-    """Quaternion (w, x, y, z) of a FLU body: yaw about z (left-positive), then pitch about y
-    (positive = nose down); handy for placing a free camera rig in tests and tools."""
+    """Quaternion (w, x, y, z) of a FLU body: yaw about z, then pitch about y.
+
+    Yaw is left-positive, pitch positive = nose down; handy for placing a free camera rig in
+    tests and tools.
+    """
     cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
     cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
     return np.array([cy * cp, -sy * sp, cy * sp, sy * cp])

@@ -171,15 +171,43 @@ class Simulator:
         self._hook_factory = hook_factory or weather_hooks
         self.weather = config.weather
         if config.render:
-            from vslam_weather_ros.sim.render import StereoFrameBuffers, StereoRenderer
+            from vslam_weather_ros.sim.render import StereoFrameBuffers
 
-            scene_hooks, image_hooks = self._hook_factory(self.model, config.rig,
-                                                          config.weather, config.seed)
-            self._renderer = StereoRenderer(self.model, config.rig, self.car.camera_names,
-                                            scene_hooks=tuple(scene_hooks),
-                                            image_hooks=tuple(image_hooks))
+            self._renderer = self.build_renderer()
             self._buffers = StereoFrameBuffers.allocate(config.rig.width, config.rig.height)
         self._settle()
+
+    def build_renderer(self) -> Any:
+        """A ``StereoRenderer`` of this model with the weather's hooks and lights.
+
+        The simulator's own renderer comes from here; so does the one of each camera process
+        in parallel generation, which replays this simulator's states (:meth:`state`).
+        """
+        from vslam_weather_ros.sim.render import StereoRenderer
+
+        cfg = self.config
+        scene_hooks, image_hooks = self._hook_factory(self.model, cfg.rig, self.weather,
+                                                      cfg.seed)
+        return StereoRenderer(self.model, cfg.rig, self.car.camera_names,
+                              scene_hooks=tuple(scene_hooks), image_hooks=tuple(image_hooks))
+
+    #: What :meth:`state` captures: enough to recompute every pose and camera exactly.
+    STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+    def state(self) -> np.ndarray:
+        """The physics state now (time, qpos, qvel, act, controls...), float64 vector."""
+        out = np.empty(mujoco.mj_stateSize(self.model, self.STATE_SPEC))
+        mujoco.mj_getState(self.model, self.data, out, self.STATE_SPEC)
+        return out
+
+    def load_state(self, state: np.ndarray) -> None:
+        """Set the state from :meth:`state` and recompute positions and cameras.
+
+        With a simulator of the same config, rendering now gives that frame's pixels bit for
+        bit (every pose is a function of the state).
+        """
+        mujoco.mj_setState(self.model, self.data, state, self.STATE_SPEC)
+        mujoco.mj_forward(self.model, self.data)
 
     # ------------------------------------------------------------------ physics
 

@@ -1,0 +1,74 @@
+"""formats/png.py: the hand-written PNG container decodes to the same pixels in two readers."""
+
+from __future__ import annotations
+
+import io
+
+import cv2
+import numpy as np
+from PIL import Image
+import pytest
+
+from vslam_weather_ros.formats import png
+
+
+def _scene_like(h: int = 120, w: int = 160) -> np.ndarray:
+    """Smooth gradients + noise + flat areas: what filters and deflate see in renders."""
+    rng = np.random.default_rng(7)
+    y, x = np.mgrid[0:h, 0:w]
+    img = np.stack([x * 255 // w, y * 255 // h, (x + y) % 256], axis=-1).astype(np.uint8)
+    img[h // 2:] = rng.integers(0, 256, (h - h // 2, w, 3), dtype=np.uint8)
+    img[:10, :20] = 200
+    return img
+
+
+@pytest.mark.parametrize('level', [0, 1, 2, 3, 6, 9])
+def test_rgb_round_trip_in_opencv_and_pillow(level: int) -> None:
+    rgb = _scene_like()
+    data = png.encode_rgb8(rgb, level)
+    assert data.startswith(png.PNG_SIGNATURE)
+    back_cv = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR_RGB)
+    np.testing.assert_array_equal(back_cv, rgb)
+    with Image.open(io.BytesIO(data)) as im:
+        im.load()  # Pillow verifies every chunk CRC and the zlib stream
+        assert im.mode == 'RGB'
+        np.testing.assert_array_equal(np.asarray(im), rgb)
+
+
+def test_grey16_round_trip_keeps_all_bits() -> None:
+    rng = np.random.default_rng(3)
+    depth = rng.integers(0, 65536, (60, 80), dtype=np.uint16)
+    depth[:5] = 65535
+    depth[5:10] = 0
+    data = png.encode_grey16(depth, 1)
+    back = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert back.dtype == np.uint16
+    np.testing.assert_array_equal(back, depth)
+    with Image.open(io.BytesIO(data)) as im:
+        np.testing.assert_array_equal(np.asarray(im).astype(np.uint16), depth)
+
+
+def test_bytes_are_deterministic_and_views_accepted() -> None:
+    big = np.zeros((120, 320, 3), np.uint8)
+    big[:, :160] = _scene_like()
+    view = big[:, :160]  # not contiguous: the encoder must not read past the view
+    assert png.encode_rgb8(view) == png.encode_rgb8(np.ascontiguousarray(view))
+    assert png.encode_rgb8(view) == png.encode_rgb8(_scene_like())
+
+
+def test_compresses_real_content() -> None:
+    rgb = _scene_like()
+    assert len(png.encode_rgb8(rgb, 1)) < 0.75 * rgb.nbytes
+    assert len(png.encode_rgb8(rgb, 0)) > rgb.nbytes  # stored: the raw rows plus framing
+
+
+@pytest.mark.parametrize('bad', [np.zeros((4, 4), np.uint8), np.zeros((4, 4, 3), np.float32),
+                                 np.zeros((4, 4, 4), np.uint8)])
+def test_rejects_wrong_arrays(bad: np.ndarray) -> None:
+    with pytest.raises(ValueError, match='uint8 HxWx3'):
+        png.encode_rgb8(bad)
+
+
+def test_rejects_bad_level() -> None:
+    with pytest.raises(ValueError, match='outside 0..9'):
+        png.encode_rgb8(_scene_like(), 10)

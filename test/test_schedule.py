@@ -15,6 +15,7 @@ from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.playback import (CameraInfoPayload, LatenessStats, NativeFrameSource,
                                         open_source, Pacer, PlaybackOptions, Prefetcher,
                                         Schedule)
+from vslam_weather_ros.playback.gate import SubscriberGate
 from vslam_weather_ros.playback.source import detect_kind
 import yaml
 
@@ -215,3 +216,60 @@ def test_detect_kind_explains_what_is_there(tmp_path: Path) -> None:
         open_source(tmp_path / 'absent')
     with pytest.raises(SequenceError, match="unknown sequence kind 'tape'"):
         open_source(tmp_path, 'tape')
+
+
+# ------------------------------------------------------------------------- subscriber gate
+
+def test_gate_waits_for_counts_then_a_quiet_settle_window() -> None:
+    gate = SubscriberGate(1, settle_ns=500)
+    assert not gate.update([0, 0, 0], 0)
+    assert not gate.update([1, 0, 0], 100)       # left matched: the clock starts at 100
+    assert not gate.update([1, 0, 0], 550)       # 450 ns quiet: not yet
+    assert not gate.update([1, 1, 0], 580)       # right appears inside the window: restart
+    assert not gate.update([1, 1, 0], 1000)
+    assert gate.update([1, 1, 0], 1080)          # 500 ns without a change
+    assert 'b 1' in gate.describe(['a', 'b', 'c'])
+
+
+def test_gate_needs_n_on_every_subscribed_topic_and_ignores_unwanted_ones() -> None:
+    gate = SubscriberGate(2, settle_ns=0)
+    assert not gate.update([2, 1, 0], 0)          # one subscribed topic has only 1 of 2
+    assert gate.update([2, 2, 0], 1)              # odometry nobody takes does not hold it
+    assert not gate.update([2, 2, 1], 2)          # a third reader on odometry: it needs 2 too
+    assert not SubscriberGate(1, 0).update([0, 0], 10**12)   # nobody at all never opens
+    assert SubscriberGate(0).update([0], 0)       # N = 0: no waiting
+
+
+# ------------------------------------------------------------------- bag source: pread path
+
+def test_bag_source_pread_path_serves_what_rosbags_reads(tmp_path: Path) -> None:
+    """Byte ranges from the MCAP indexes == the rosbags reader, frame by frame; zstd falls back."""
+    from vslam_weather_ros.export import export, open_source as open_export
+    from vslam_weather_ros.formats.bag import BagOptions
+    from vslam_weather_ros.playback.bag_source import BagFrameSource
+
+    seq = make_native_sequence(tmp_path / 'seq', frames=4, width=160, height=120)
+    plain, packed = tmp_path / 'plain_bag', tmp_path / 'zstd_bag'
+    export(open_export(seq), 'mcap', plain)
+    export(open_export(seq), 'mcap', packed, bag_options=BagOptions(compression='zstd'))
+    by_reader = []
+    for path in (plain, next(plain.glob('*.mcap'))):   # rosbag2 folder and bare .mcap
+        source = BagFrameSource(path)
+        try:
+            assert source._plan is not None, 'uncompressed MCAP should be read with pread'
+            frames = [source.load(i) for i in range(len(source))]
+            by_reader = [source._load_via_reader(i) for i in range(len(source))]
+        finally:
+            source.close()
+        assert frames == by_reader
+        assert [len(f.items) for f in frames] == [len(source.channels)] * 4  # 5 per frame
+    source = BagFrameSource(packed)
+    try:
+        assert source._plan is None  # compressed chunks: the ordinary reader
+        assert [source.load(i) for i in range(len(source))] == by_reader
+    finally:
+        source.close()
+    with pytest.raises(SequenceError, match='closed'):
+        closed = BagFrameSource(plain)
+        closed.close()
+        closed.load(0)

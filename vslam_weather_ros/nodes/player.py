@@ -32,6 +32,7 @@ from vslam_weather_ros import catalog, paths
 from vslam_weather_ros.errors import CatalogError, ParameterError
 from vslam_weather_ros.frames import Pose
 from vslam_weather_ros.nodes.runtime import cli_args, coerce_parameter, run_node
+from vslam_weather_ros.playback.gate import SETTLE_NS, SubscriberGate
 from vslam_weather_ros.playback.prefetch import Prefetcher
 from vslam_weather_ros.playback.schedule import (LatenessStats, NS_PER_S, Pacer,
                                                  PlaybackOptions, Schedule, Slot)
@@ -44,8 +45,6 @@ from vslam_weather_ros.topics import TOPICS
 PROG = 'player'
 #: Longest wait for the decode-ahead queue to fill before the first frame.
 PREROLL_TIMEOUT_S = 5.0
-#: Pause after --wait-for-subscribers is met, for the subscribers to match us in turn.
-SUBSCRIBER_SETTLE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -65,7 +64,8 @@ class PlayerConfig:
         qos: ``reliable`` or ``best_effort`` for images, camera info and odometry.
         depth: QoS history depth of those topics.
         wait_for_subscribers: hold the first frame until this many subscribers are matched on
-            every stream topic that has any (topics nobody wants do not hold playback).
+            every stream topic that has any (topics nobody wants do not hold playback) and
+            the counts have not changed for 0.5 s (``playback.gate``).
         restamp: stamp with the wall clock at publication instead of the recorded stamp.
         prefetch: frames decoded ahead of publication.
         workers: decoding threads.
@@ -374,20 +374,21 @@ class PlayerNode(Node):
         self._wake.clear()
 
     def _wait_for_subscribers(self) -> bool:
+        """Hold playback until :class:`SubscriberGate` opens (counts met and stable)."""
         wanted = self.config.wait_for_subscribers
         if not wanted:
             return True
-        self.get_logger().info(f'waiting for {wanted} subscriber(s) on '
-                               f'{", ".join(p.topic_name for p in self._stream_pubs)}')
+        topics = [p.topic_name for p in self._stream_pubs]
+        self.get_logger().info(f'waiting for {wanted} subscriber(s) on every subscribed topic '
+                               f'of {", ".join(topics)}, then {SETTLE_NS / 1e9:g} s without '
+                               f'a change')
+        gate = SubscriberGate(wanted, SETTLE_NS)
         while rclpy.ok():
             counts = [p.get_subscription_count() for p in self._stream_pubs]
-            # Topics nobody subscribes to do not hold playback (a VO may skip odometry).
-            if any(counts) and all(c >= wanted for c in counts if c):
-                # Discovery is two-sided: we see a subscription slightly before it has
-                # matched us, and a reader drops samples of writers it does not know yet.
-                time.sleep(SUBSCRIBER_SETTLE_S)
-                return rclpy.ok()
-            self._sleep(50_000_000)
+            if gate.update(counts, time.monotonic_ns()):
+                self.get_logger().info(f'subscribers: {gate.describe(topics)}')
+                return True
+            self._sleep(20_000_000)
         return False
 
     def _await_turn(self, slot: Slot) -> Optional[str]:

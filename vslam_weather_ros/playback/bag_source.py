@@ -16,14 +16,17 @@ note the player logs.
 
 from __future__ import annotations
 
+import bisect
 import importlib.util
+import os
 from pathlib import Path
 import threading
-from typing import Any, Sequence
+from typing import Any, Optional, Sequence
 
 from vslam_weather_ros.errors import SequenceError
 from vslam_weather_ros.export import bag_meta
 from vslam_weather_ros.formats import bag as bagfmt
+from vslam_weather_ros.playback import mcap_index
 from vslam_weather_ros.playback.source import Channel, SourceFrame
 from vslam_weather_ros.topics import TOPICS, Topics
 
@@ -41,10 +44,12 @@ class BagFrameSource:
         self.notes: list[str] = []
         self._lock = threading.Lock()
         self._reader = bagfmt.open_bag(self.path)
+        self._fd: Optional[int] = None
         try:
             self._setup(topics)
+            self._plan = self._direct_plan()
         except BaseException:
-            self._reader.close()
+            self.close()
             raise
 
     def _setup(self, topics: Topics) -> None:
@@ -96,7 +101,44 @@ class BagFrameSource:
     def __len__(self) -> int:
         return len(self._stamps)
 
+    def _direct_plan(self) -> Optional[list[list[tuple[int, mcap_index.MessageSpan]]]]:
+        """Per frame, ``(channel, byte span)`` of its messages when the file allows ``pread``.
+
+        The same cut as :meth:`_load_via_reader` (which stays the fallback): frame *i* holds
+        the messages logged in ``[cut_i, cut_{i+1})``, frame 0 also what came before, latched
+        topics only in frame 0 (all of theirs if none falls in frame 0's window).
+        """
+        file = mcap_index.mcap_file(self.path)
+        spans = mcap_index.index_messages(file) if file is not None else None
+        if spans is None:
+            return None
+        plan: list[list[tuple[int, mcap_index.MessageSpan]]] = [[] for _ in self._stamps]
+        latched_rest: list[tuple[int, mcap_index.MessageSpan]] = []
+        for span in spans:
+            channel = self._index.get(span.topic)
+            if channel is None:
+                continue
+            frame = max(0, bisect.bisect_right(self._cut_ns, span.log_time_ns) - 1)
+            if span.topic in self._latched and frame != 0:
+                latched_rest.append((channel, span))
+            else:
+                plan[frame].append((channel, span))
+        seen = {channel for channel, _ in plan[0]}
+        plan[0].extend(item for item in latched_rest if item[0] not in seen)
+        self._fd = os.open(file, os.O_RDONLY)
+        return plan
+
     def load(self, index: int) -> SourceFrame:
+        if self._plan is None:
+            return self._load_via_reader(index)
+        fd = self._fd
+        if fd is None:
+            raise SequenceError(f'bag {self.path} is closed')
+        items = tuple((channel, mcap_index.read_span(fd, span))
+                      for channel, span in self._plan[index])
+        return SourceFrame(index, self._stamps[index], items)
+
+    def _load_via_reader(self, index: int) -> SourceFrame:
         start = None if index == 0 else self._cut_ns[index]
         stop = self._cut_ns[index + 1] if index + 1 < len(self._cut_ns) else None
         items = []
@@ -120,3 +162,6 @@ class BagFrameSource:
     def close(self) -> None:
         with self._lock:
             self._reader.close()
+            fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
+import signal
 import subprocess
 import sys
 from test.helpers import installed_executable
+import time
 
 import numpy as np
 import pytest
@@ -171,6 +173,28 @@ def test_installed_executable_generates_custom_weather_and_refuses_to_overwrite(
     again = subprocess.run(argv, capture_output=True, text=True, timeout=120, env=ros_env)
     assert again.returncode == 1
     assert len(again.stderr.strip().splitlines()) == 1 and 'already exists' in again.stderr
+
+
+def test_sigterm_discards_the_unfinished_sequence(tmp_path: Path,
+                                                  ros_env: dict[str, str]) -> None:
+    """A cancelled SLURM/Kubernetes task (SIGTERM) cleans up like Ctrl-C: no temp folder."""
+    argv = [str(installed_executable('generate')), '--seq', 'urban_default', '--out',
+            str(tmp_path), '--width', '64', '--height', '48', '--no-progress']
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=ros_env)
+    try:
+        deadline = time.monotonic() + 60.0
+        while not any(tmp_path.glob('.urban_default.partial-*/images/*.png')):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.returncode
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130 and 'interrupted' in err, err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_parallel_jobs_generate_each_sequence(tmp_path: Path) -> None:

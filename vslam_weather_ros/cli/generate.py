@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+import signal
 import sys
+import threading
 from typing import Sequence
 
 from vslam_weather_ros.camera import StereoRig
@@ -156,6 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for spec in specs:
             print(f'{spec.id}\t{spec.world}\t{spec.weather.to_string()}\t{out_dir / spec.id}')
         return 0
+    previous = _sigterm_as_interrupt()
     try:
         outcome = generate_many(
             specs, out_dir, options, jobs=args.jobs, progress=not args.no_progress,
@@ -168,7 +171,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'{PROG}: interrupted; unfinished sequences were discarded', file=sys.stderr,
               flush=True)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 1 if outcome.failures else 0
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _sigterm_as_interrupt() -> object:
+    """SIGTERM (SLURM/Kubernetes cancel, ``kill``) unwinds like Ctrl-C, so the writer's temp
+    folder is removed instead of being left behind; returns the handler to restore."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_interrupt)
 
 
 if __name__ == '__main__':

@@ -134,6 +134,41 @@ def test_player_bag_to_recorder_keeps_bytes(source: tuple[Path, Path], tmp_path:
     assert n == 6 * len(STREAMS)
 
 
+def test_sim_to_recorder_has_every_frame_and_native_equals_generate(
+        tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """Live sim node -> DDS -> recorder (both): the generator's frames, stamps and poses."""
+    from vslam_weather_ros.camera import StereoRig
+    from vslam_weather_ros.catalog import parse_sequence_id
+    from vslam_weather_ros.generate import generate_sequence, GenerationOptions
+
+    frames = 8
+    gen = generate_sequence(parse_sequence_id('urban_default'), tmp_path / 'gen',
+                            GenerationOptions(rig=StereoRig.paper(160, 120), max_frames=frames),
+                            progress=False).path
+    out = tmp_path / 'live'
+    sim_args = ['--ros-args', '-p', 'seq:=urban_default', '-p', f'max_frames:={frames}',
+                '-p', 'width:=160', '-p', 'height:=120', '-p', 'wait_for_subscribers:=1']
+    with running('recorder', ['--out', str(out), '--format', 'both'], ros_env) as rec:
+        sim = subprocess.run([str(installed_executable('sim')), *sim_args], env=ros_env,
+                             capture_output=True, text=True, timeout=120)
+        assert sim.returncode == 0, sim.stderr
+        _wait_drained()
+        code, stdout, stderr = _stop(rec)
+    assert code == 0 and 'dropped 0 (none)' in stdout, stdout + stderr
+    want = open_sequence(gen)
+    stamps = [r.stamp_ns for r in want.records]
+    assert len(stamps) == frames
+    got = _bag_stamps(tmp_path / 'live_bag')
+    for topic in STREAMS:
+        assert got[topic] == stamps, topic
+    live = open_sequence(out)
+    assert [r.stamp_ns for r in live.records] == stamps
+    for a, b in zip(want.records, live.records):
+        assert np.allclose(a.T_ned_body.matrix(), b.T_ned_body.matrix(), atol=1e-12)
+        for x, y in zip(want.read_images(a.index), live.read_images(b.index)):
+            assert np.array_equal(x, y)
+
+
 def _image_bytes(stamp_ns: int) -> bytes:
     rgb = np.full((120, 160, 3), stamp_ns % 251, np.uint8)
     return bagfmt.serialize(bagfmt.image_message(rgb, stamp_ns, 'left_camera_optical_frame'),

@@ -182,8 +182,11 @@ def _raise_interrupt(signum: int, frame: object) -> None:
 
 
 def _sigterm_as_interrupt() -> object:
-    """SIGTERM (SLURM/Kubernetes cancel, ``kill``) unwinds like Ctrl-C, so the writer's temp
-    folder is removed instead of being left behind; returns the handler to restore."""
+    """Make SIGTERM unwind like Ctrl-C; returns the handler to restore.
+
+    A SLURM/Kubernetes cancel or a plain ``kill`` then removes the writer's temp folder
+    instead of leaving it behind.
+    """
     if threading.current_thread() is not threading.main_thread():
         return None
     return signal.signal(signal.SIGTERM, _raise_interrupt)

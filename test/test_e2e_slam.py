@@ -90,11 +90,12 @@ def test_corridor_player_to_vo_node_over_dds(tmp_path: Path, ros_env: dict[str, 
                          env=ros_env, timeout=120)
     assert res.returncode == 0, res.stderr
     data = json.loads((report / 'metrics.json').read_text())
-    # The player starts once any VO subscription has matched; the other camera's may match a
-    # few frames later (DDS discovery), and on a loaded 2-core machine a reliable keep-last
-    # publisher may overwrite a frame the VO has not taken yet.  Both show up as gaps; the VO
-    # itself must not lose track on this scene.
-    assert data['coverage'] >= 0.85, (data['gaps'], log)
+    # The player starts once every subscribed topic has a subscriber and the counts have not
+    # changed for 0.5 s (playback.gate), so the VO has both cameras from the first frame on.
+    # One gap is allowed: on a loaded 2-core machine a reliable keep-last publisher may still
+    # overwrite a frame the VO has not taken yet.
+    print(f"coverage {data['coverage']:.3f} gaps {data['gaps']}")
+    assert data['coverage'] >= 0.97, (data['gaps'], log)
     assert 'tracking lost' not in log, log
     assert data['paper_mean_error_m'] < 0.01 * data['path_length_m'], data
     # the node publishes exactly what the offline mode computes for the frames it received

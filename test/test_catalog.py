@@ -91,3 +91,16 @@ def test_resolve_and_list(tmp_path: Path) -> None:
     with pytest.raises(SequenceError, match=r"'terrain_dust_50' not found under .*present: "
                                             r'terrain_fog_50, urban_default; make it with'):
         paths.resolve_sequence('terrain_dust_50', tmp_path)
+
+
+def test_bags_folder_is_listed_where_it_is_looked_up(tmp_path: Path) -> None:
+    """``<root>/bags/<id>`` resolves, so ``player --list`` shows it and the error names it."""
+    bag = tmp_path / 'bags' / 'urban_rain_25'
+    bag.mkdir(parents=True)
+    (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
+    assert paths.resolve_sequence('urban_rain_25', tmp_path).path == bag
+    assert paths.list_local(tmp_path) == {
+        'urban_rain_25': paths.LocatedSequence('urban_rain_25', bag, 'bag')}
+    with pytest.raises(SequenceError, match=r'looked for urban_snow, urban_snow\.mcap, '
+                                            r'urban_snow_bag, bags/urban_snow\)'):
+        paths.resolve_sequence('urban_snow', tmp_path)

@@ -69,9 +69,10 @@ def locate(seq_id: str, root: Path) -> LocatedSequence | None:
 def list_local(root: Path) -> dict[str, LocatedSequence]:
     """Every sequence present under the root, native folders and bags, by id."""
     found: dict[str, LocatedSequence] = {}
-    if not root.is_dir():
-        return found
-    for entry in sorted(root.iterdir()):
+    entries = sorted(root.iterdir()) if root.is_dir() else []
+    if (root / 'bags').is_dir():  # the last place :func:`candidates` looks
+        entries += sorted(p for p in (root / 'bags').iterdir() if is_bag(p))
+    for entry in entries:
         if entry.name.startswith('.'):
             continue  # temp folders of an unfinished write
         if is_native_sequence(entry):
@@ -89,8 +90,9 @@ def resolve_sequence(seq_id: str, root: Path) -> LocatedSequence:
         return located
     present = sorted(list_local(root))
     there = ', '.join(present[:8]) + (' ...' if len(present) > 8 else '') if present else 'nothing'
+    looked = ', '.join(str(p.relative_to(root)) for p in candidates(root, seq_id))
     raise SequenceError(
-        f'sequence {seq_id!r} not found under {root} (looked for {seq_id}/, {seq_id}.mcap, '
-        f'{seq_id}_bag/); present: {there}; make it with '
+        f'sequence {seq_id!r} not found under {root} (looked for {looked}); present: {there}; '
+        'make it with '
         f'`ros2 run vslam_weather_ros generate --seq {seq_id} --out {root}` '
         f'or set --data-root / ${ENV_DATA_ROOT}')

@@ -240,7 +240,7 @@ def test_best_effort_publisher_recorded_and_sigkill_leaves_readable_data(
     assert 'exists already' in again.stderr and len(again.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize('case', ['unknown_type', 'unwritable', 'bad_format'])
+@pytest.mark.parametrize('case', ['unknown_type', 'unwritable', 'bad_format', 'bad_topics'])
 def test_bad_input_one_line(case: str, tmp_path: Path, ros_env: dict[str, str]) -> None:
     blocker = tmp_path / 'file'
     blocker.write_text('x')
@@ -250,6 +250,8 @@ def test_bad_input_one_line(case: str, tmp_path: Path, ros_env: dict[str, str]) 
         'unwritable': (['--out', str(blocker / 'o')], 1, 'does not exist'),
         'bad_format': (['--out', str(tmp_path / 'o'), '--format', 'rosbag1'], 2,
                        'invalid choice'),
+        'bad_topics': (['--out', str(tmp_path / 'o'), '--ros-args', '-p', 'topics:=[1, 2]'], 1,
+                       'parameter topics: [1, 2]: give a comma-separated string or a list'),
     }[case]
     proc = subprocess.run([str(installed_executable('recorder')), *args], env=ros_env,
                           capture_output=True, text=True, timeout=30)
@@ -258,6 +260,19 @@ def test_bad_input_one_line(case: str, tmp_path: Path, ros_env: dict[str, str]) 
     if code == 1:
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert not (tmp_path / 'o').exists()
+
+
+def test_topics_parameter_as_a_list(tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """``topics: [/a, /b]`` in a params file (a string array) works like the string form."""
+    params = tmp_path / 'rec.yaml'
+    params.write_text(yaml.safe_dump({'recorder': {'ros__parameters': {
+        'topics': ['/a:std_msgs/msg/String', '/b:std_msgs/msg/String']}}}))
+    proc = subprocess.run([str(installed_executable('recorder')), '--out', str(tmp_path / 'o'),
+                           '--duration', '0.3', '--ros-args', '--params-file', str(params)],
+                          env=ros_env, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 0, proc.stderr
+    assert 'recording 2 topics' in proc.stderr
+    assert (tmp_path / 'o' / 'metadata.yaml').is_file()
 
 
 def test_core_counts_incomplete_frames(tmp_path: Path) -> None:

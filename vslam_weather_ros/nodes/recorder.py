@@ -25,6 +25,7 @@ import sys
 import time
 from typing import Any, Sequence
 
+from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -197,11 +198,20 @@ class RecorderNode(Node):
     def _read_params(self) -> RecorderParams:
         values = {}
         for f in fields(RecorderParams):
+            # topics: a comma-separated string or a list (`topics: [/a, /b]` in a params file,
+            # as ros2 bag's own parameters take it).
+            descriptor = ParameterDescriptor(dynamic_typing=f.name == 'topics')
             try:
-                self.declare_parameter(f.name, f.default)
+                self.declare_parameter(f.name, f.default, descriptor)
             except Exception as err:  # noqa: BLE001 - rclpy's type errors: one line
                 raise ParameterError(f'parameter {f.name}: {err}') from err
             values[f.name] = self.get_parameter(f.name).value
+        topics = values['topics']
+        if isinstance(topics, (list, tuple)) and all(isinstance(t, str) for t in topics):
+            values['topics'] = ','.join(topics)
+        elif not isinstance(topics, str):
+            raise ParameterError(f'parameter topics: {topics!r}: give a comma-separated string '
+                                 f'or a list of topic names')
         return RecorderParams(**values)
 
     @staticmethod

@@ -6,7 +6,7 @@
 sim:
   ros__parameters:
     seq: urban_default        # catalog id: world + weather ('' or none = world + weather params)
-    world: urban              # urban | terrain, used when seq is ''
+    world: ''                 # urban | terrain with seq none ('' = urban); else '' or seq's world
     seed: 0                   # world seed (all weathers of a world share it)
     width: 800                # image size; intrinsics scale with it (fx = width / 2)
     height: 600

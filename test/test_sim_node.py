@@ -189,3 +189,11 @@ def test_sigterm_ends_with_the_report_not_a_traceback(ros_env: dict[str, str]) -
 def test_negative_epoch_is_refused_before_anything_is_published() -> None:
     with pytest.raises(ParameterError, match='epoch_ns'):
         SimNodeConfig(epoch_ns=-1)
+
+
+def test_world_contradicting_the_sequence_id_is_an_error_not_ignored() -> None:
+    with pytest.raises(ParameterError, match='world:=terrain contradicts seq:=urban_default'):
+        SimNodeConfig(world='terrain')
+    assert SimNodeConfig(seq='terrain_fog_50', world='terrain').sequence(None).world == 'terrain'
+    assert SimNodeConfig(seq='none').sequence(None).world == 'urban'
+    assert SimNodeConfig(seq='none', world='terrain').sequence(None).world == 'terrain'

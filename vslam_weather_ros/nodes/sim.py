@@ -36,7 +36,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 
 from vslam_weather_ros.camera import CAMERAS, StereoRig
-from vslam_weather_ros.catalog import custom_sequence, parse_sequence_id, SequenceSpec
+from vslam_weather_ros.catalog import custom_sequence, parse_sequence_id, SequenceSpec, WORLDS
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.nodes.runtime import coerce_parameter, parse_cli, run_node
@@ -56,7 +56,9 @@ class SimNodeConfig:
     Attributes:
         seq: catalog id giving world and weather ('' or ``none``: ``world`` + the weather
             parameters; on a shell ``-p seq:=none``, as rcl cannot parse ``-p seq:=``).
-        world: ``urban`` or ``terrain`` when ``seq`` is ''.
+        world: ``urban`` or ``terrain`` with ``seq:=none`` ('' = urban there); with a
+            catalog ``seq`` it must be '' or that id's world (a contradiction is an error,
+            never silently ignored).
         seed: world seed (all weathers of a world share it).
         width, height: image size; intrinsics scale with it.
         rate_hz: captures per second of simulated time.
@@ -71,7 +73,7 @@ class SimNodeConfig:
     """
 
     seq: str = 'urban_default'
-    world: str = 'urban'
+    world: str = ''
     seed: int = 0
     width: int = 800
     height: int = 600
@@ -91,8 +93,14 @@ class SimNodeConfig:
                 or self.epoch_ns < 0):
             raise ParameterError('parameters max_frames, wait_for_subscribers, seed and '
                                  'epoch_ns must be >= 0')
-        if self.custom and self.world not in ('urban', 'terrain'):
+        if self.world not in ('', *WORLDS):
             raise ParameterError(f'parameter world: {self.world!r} is not urban or terrain')
+        if not self.custom and self.world:
+            world = parse_sequence_id(self.seq).world
+            if self.world != world:
+                raise ParameterError(
+                    f'parameter world:={self.world} contradicts seq:={self.seq} ({world}); '
+                    'leave world unset, or use seq:=none with world and weather parameters')
 
     @property
     def custom(self) -> bool:
@@ -104,7 +112,7 @@ class SimNodeConfig:
 
     def sequence(self, weather: WeatherParams | None) -> SequenceSpec:
         """The catalog entry of ``seq`` (or a custom one), with ``weather`` if given."""
-        spec = (custom_sequence('live', self.world, WeatherParams()) if self.custom
+        spec = (custom_sequence('live', self.world or 'urban', WeatherParams()) if self.custom
                 else parse_sequence_id(self.seq))
         if weather is None:
             return spec

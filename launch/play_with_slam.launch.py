@@ -48,6 +48,9 @@ def generate_launch_description() -> LaunchDescription:
         ('slam_right_info', '/stereo/right/camera_info',
          "the SLAM node's right CameraInfo input"),
         ('slam_odom', '/vo/odom', "the SLAM node's pose output (Odometry or PoseStamped)"),
+        ('slam_startup_timeout', '120.0',
+         's the recorder waits for the SLAM node to advertise slam_odom (to learn its type); '
+         'large SLAM systems load vocabularies first'),
         ('record', 'true', 'record slam_odom and the ground truth'),
         ('out', 'slam_run', 'bag the recorder writes'),
     ]
@@ -78,6 +81,8 @@ def generate_launch_description() -> LaunchDescription:
              'topics': ParameterValue([arg('slam_odom'), ',/ground_truth/odom'],
                                       value_type=str),
              'sequence_id': ParameterValue(arg('seq'), value_type=str),
+             'discovery_timeout': ParameterValue(arg('slam_startup_timeout'),
+                                                 value_type=float),
              'use_sim_time': ParameterValue(arg('use_sim_time'), value_type=bool)},
         ],
     )

@@ -203,6 +203,22 @@ def test_slam_defaults_are_our_vo(launch_files: dict[str, LaunchFile]) -> None:
         assert args[f'slam_{cam}_info'] == TOPICS.info(cam)
 
 
+def test_slam_recorder_waits_for_a_slow_slam_node(launch_files: dict[str, LaunchFile]) -> None:
+    """slam_odom's type is learned from the graph: the recorder must outwait a SLAM start-up.
+
+    ORB-SLAM3-class nodes load a vocabulary for many seconds before they advertise; with
+    recorder.yaml's 5 s the recorder gave up and nothing was recorded.
+    """
+    lf = launch_files['play_with_slam.launch.py']
+    (rec,) = [n for n in lf.nodes if lf.value(lf.kwarg(n, 'executable')) == 'recorder']
+    params = next(d for d in lf.kwarg(rec, 'parameters').elts if isinstance(d, ast.Dict))
+    values = {k.value: v for k, v in zip(params.keys, params.values)}
+    assert 'discovery_timeout' in values
+    timeout = values['discovery_timeout']
+    assert isinstance(timeout, ast.Call) and timeout.func.id == 'ParameterValue'
+    assert float(lf.resolve(timeout.args[0])) >= 60.0
+
+
 def test_installed_share_has_launch_and_config_files() -> None:
     from ament_index_python.packages import get_package_share_directory
 

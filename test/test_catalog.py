@@ -104,3 +104,10 @@ def test_bags_folder_is_listed_where_it_is_looked_up(tmp_path: Path) -> None:
     with pytest.raises(SequenceError, match=r'looked for urban_snow, urban_snow\.mcap, '
                                             r'urban_snow_bag, bags/urban_snow\)'):
         paths.resolve_sequence('urban_snow', tmp_path)
+
+
+def test_road_cover_on_terrain_is_refused_not_silently_ignored() -> None:
+    with pytest.raises(CatalogError, match='road_snow > 0 on terrain: terrain has no roads'):
+        catalog.custom_sequence('x', 'terrain', WeatherParams(snow=0.5, road_snow=0.5))
+    wet = WeatherParams(rain=0.5, road_wetness=0.5)
+    assert catalog.custom_sequence('x', 'urban', wet).weather == wet

@@ -149,6 +149,7 @@ def test_shards_split_the_catalog_deterministically() -> None:
     (['--seq', 'urban_default', '--rate', '0'], '--rate'),
     (['--seq', 'urban_default', '--rate', 'nan'], '--rate'),
     (['--seq', 'urban_default', '--epoch-ns', '-1'], '--epoch-ns'),
+    (['--weather', 'snow=0.5,road_snow=0.5', '--world', 'terrain'], 'terrain has no roads'),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(argv: list[str], message: str,
                                                 capsys: pytest.CaptureFixture[str],

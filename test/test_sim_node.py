@@ -19,11 +19,12 @@ from rcl_interfaces.srv import SetParameters
 import rclpy
 from rosgraph_msgs.msg import Clock
 from vslam_weather_ros.camera import StereoRig
-from vslam_weather_ros.errors import ParameterError
+from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.nodes.sim import SimNodeConfig
 from vslam_weather_ros.ros.messages import image_to_numpy, msg_to_stamp_ns, odometry_to_pose
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, drive_route, SimConfig
+from vslam_weather_ros.weather import WeatherParams
 import yaml
 
 pytestmark = [pytest.mark.dds, pytest.mark.render]
@@ -197,3 +198,10 @@ def test_world_contradicting_the_sequence_id_is_an_error_not_ignored() -> None:
     assert SimNodeConfig(seq='terrain_fog_50', world='terrain').sequence(None).world == 'terrain'
     assert SimNodeConfig(seq='none').sequence(None).world == 'urban'
     assert SimNodeConfig(seq='none', world='terrain').sequence(None).world == 'terrain'
+
+
+def test_road_cover_on_terrain_is_refused() -> None:
+    config = SimNodeConfig(seq='none', world='terrain')
+    with pytest.raises(VslamWeatherError, match='terrain has no roads'):
+        config.sequence(WeatherParams(rain=0.5, road_wetness=0.25))
+    assert config.sequence(WeatherParams(rain=0.5)).weather.rain == 0.5

@@ -27,6 +27,7 @@ PRECIPITATION: dict[str, tuple[str, str]] = {
     'rain': ('rain', 'road_wetness'),
     'leaves': ('leaves', 'road_leaves'),
 }
+ROAD_PARAMETERS: tuple[str, ...] = tuple(road for _, road in PRECIPITATION.values())
 DENSITY_FAMILIES: tuple[str, ...] = ('fog', 'dust')
 FAMILIES: tuple[str, ...] = ('default', *PRECIPITATION, *DENSITY_FAMILIES)
 
@@ -115,12 +116,21 @@ CATALOG: tuple[SequenceSpec, ...] = _build_catalog()
 CATALOG_IDS: frozenset[str] = frozenset(spec.id for spec in CATALOG)
 
 
+def check_world_weather(world: str, weather: WeatherParams) -> WeatherParams:
+    """Refuse road cover on terrain: it has no roads, so the value would silently do nothing."""
+    if world == 'terrain' and weather.has_road_cover:
+        names = [n for n in ROAD_PARAMETERS if getattr(weather, n) > 0]
+        raise CatalogError(f'weather {", ".join(names)} > 0 on terrain: terrain has no roads '
+                           '(road_wetness, road_snow, road_leaves are urban only)')
+    return weather
+
+
 def custom_sequence(name: str, world: str, weather: WeatherParams) -> SequenceSpec:
     """A free-form sequence beyond the catalog (``generate --weather ... --name``)."""
     check_plain_name(name, 'sequence name')
     if world not in WORLDS:
         raise CatalogError(f'unknown world {world!r}; valid: {", ".join(WORLDS)}')
-    return SequenceSpec(name, world, 'custom', 0, weather)
+    return SequenceSpec(name, world, 'custom', 0, check_world_weather(world, weather))
 
 
 def expand_ids(text: str) -> list[SequenceSpec]:

@@ -36,7 +36,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 
 from vslam_weather_ros.camera import CAMERAS, StereoRig
-from vslam_weather_ros.catalog import custom_sequence, parse_sequence_id, SequenceSpec, WORLDS
+from vslam_weather_ros.catalog import (check_world_weather, custom_sequence, parse_sequence_id,
+                                       ROAD_PARAMETERS, SequenceSpec, WORLDS)
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.nodes.runtime import coerce_parameter, parse_cli, run_node
@@ -46,7 +47,6 @@ from vslam_weather_ros.topics import FRAME_IDS, TOPICS
 from vslam_weather_ros.weather import PARAMETER_NAMES, WeatherParams
 
 PROG = 'sim'
-ROAD_PARAMETERS = ('road_wetness', 'road_snow', 'road_leaves')
 
 
 @dataclass(frozen=True)
@@ -116,7 +116,8 @@ class SimNodeConfig:
                 else parse_sequence_id(self.seq))
         if weather is None:
             return spec
-        return SequenceSpec(spec.id, spec.world, spec.family, spec.level, weather)
+        return SequenceSpec(spec.id, spec.world, spec.family, spec.level,
+                            check_world_weather(spec.world, weather))
 
 
 class SimNode(Node):

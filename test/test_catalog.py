@@ -111,3 +111,8 @@ def test_road_cover_on_terrain_is_refused_not_silently_ignored() -> None:
         catalog.custom_sequence('x', 'terrain', WeatherParams(snow=0.5, road_snow=0.5))
     wet = WeatherParams(rain=0.5, road_wetness=0.5)
     assert catalog.custom_sequence('x', 'urban', wet).weather == wet
+
+
+def test_level_zero_id_finds_the_canonical_folder(tmp_path: Path) -> None:
+    make_native_sequence(tmp_path / 'urban_rain', frames=1)
+    assert paths.resolve_sequence('urban_rain_0', tmp_path).path == tmp_path / 'urban_rain'

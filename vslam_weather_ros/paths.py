@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import os
 from pathlib import Path
 
-from vslam_weather_ros.catalog import check_plain_name
-from vslam_weather_ros.errors import SequenceError
+from vslam_weather_ros.catalog import check_plain_name, parse_sequence_id
+from vslam_weather_ros.errors import CatalogError, SequenceError
 
 ENV_DATA_ROOT = 'VSLAM_WEATHER_DATA'
 
@@ -83,9 +83,24 @@ def list_local(root: Path) -> dict[str, LocatedSequence]:
     return found
 
 
+def _canonical_id(seq_id: str) -> str:
+    """``urban_snow_0`` -> ``urban_snow`` (the folder ``generate`` writes); others unchanged."""
+    try:
+        return parse_sequence_id(seq_id).id
+    except CatalogError:
+        return seq_id
+
+
 def resolve_sequence(seq_id: str, root: Path) -> LocatedSequence:
-    """Find a sequence, or say in one line where we looked, what is there, how to get it."""
+    """Find a sequence, or say in one line where we looked, what is there, how to get it.
+
+    A catalog id is also looked up under its canonical name, so ``urban_rain_0`` finds the
+    ``urban_rain`` folder that ``generate --seq urban_rain_0`` wrote.
+    """
     located = locate(seq_id, root)
+    canonical = _canonical_id(seq_id)
+    if located is None and canonical != seq_id:
+        located = locate(canonical, root)
     if located is not None:
         return located
     present = sorted(list_local(root))

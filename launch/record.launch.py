@@ -18,6 +18,8 @@ from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'vslam_weather_ros'
+#: ``source:=`` value -> the launch file that starts that publisher.
+SOURCES = {'sim': 'sim.launch.py', 'player': 'play.launch.py'}
 
 ARGUMENTS = [
     ('out', 'recording', 'output name (bag folder / native folder)'),
@@ -48,11 +50,11 @@ def generate_launch_description() -> LaunchDescription:
     )
     sources = [
         IncludeLaunchDescription(
-            PythonLaunchDescriptionSource(os.path.join(share, 'launch', f'{kind}.launch.py')),
+            PythonLaunchDescriptionSource(os.path.join(share, 'launch', launch_file)),
             launch_arguments={'seq': arg('seq'), 'use_sim_time': arg('use_sim_time'),
                               'wait_for_subscribers': '1'}.items(),
             condition=IfCondition(PythonExpression(["'", arg('source'), f"' == '{kind}'"])))
-        for kind in ('sim', 'play')
+        for kind, launch_file in SOURCES.items()
     ]
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=doc)

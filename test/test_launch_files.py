@@ -170,6 +170,30 @@ def test_nodes_reference_real_executables_parameters_and_topics(
             assert all(isinstance(t, str) and t.startswith('/') for t in (src, dst))
 
 
+def _sources(lf: LaunchFile) -> dict[str, str]:
+    """record.launch.py's ``SOURCES`` mapping (source:= value -> launch file)."""
+    for node in lf.tree.body:
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == 'SOURCES' for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise AssertionError(f'{lf.path.name} has no SOURCES mapping')
+
+
+def test_record_source_values_are_the_documented_ones(
+        launch_files: dict[str, LaunchFile]) -> None:
+    """``source:=player`` once matched nothing (the include compared against 'play')."""
+    lf = launch_files['record.launch.py']
+    (source_doc,) = [elt.elts[2].value for node in ast.walk(lf.tree)
+                     if isinstance(node, ast.Assign) and any(
+                         isinstance(t, ast.Name) and t.id == 'ARGUMENTS' for t in node.targets)
+                     for elt in node.value.elts if elt.elts[0].value == 'source']
+    documented = set(re.findall(r'\b(none|sim|player|play)\b', source_doc.split(':')[0]))
+    assert documented == {'none', 'sim', 'player'}, source_doc
+    assert set(_sources(lf)) == documented - {'none'}
+    for kind, launch_file in _sources(lf).items():
+        assert launch_file in launch_files, kind
+
+
 @pytest.mark.parametrize('name', REQUIRED)
 def test_includes_exist_and_declare_what_they_get(launch_files: dict[str, LaunchFile],
                                                   name: str) -> None:
@@ -178,9 +202,8 @@ def test_includes_exist_and_declare_what_they_get(launch_files: dict[str, Launch
         source = call.args[0]
         assert isinstance(source, ast.Call)
         target = source.args[0]
-        if isinstance(target, ast.Call) and isinstance(target.args[-1], ast.JoinedStr):
-            kinds = ['sim', 'play']  # the f-string of record.launch.py
-            paths = [f'{k}.launch.py' for k in kinds]
+        if isinstance(target, ast.Call) and isinstance(target.args[-1], ast.Name):
+            paths = list(_sources(lf).values())  # record.launch.py: one include per source
         else:
             paths = [Path(lf.value(target)).name]
         given = lf.kwarg(call, 'launch_arguments')

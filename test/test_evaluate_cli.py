@@ -145,6 +145,28 @@ def test_cli_writes_report_files(shared: dict, tmp_path: Path,
         assert (out / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 
+def test_metrics_json_is_strict_json_when_a_metric_is_undefined(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A car that never moves: drift per 100 m is undefined -> null, not Python's NaN token."""
+    stamps = 1_000_000_000 + 33_333_333 * np.arange(10, dtype=np.int64)
+    quats = np.tile([1.0, 0.0, 0.0, 0.0], (10, 1))
+    still = Trajectory(stamps, np.zeros((10, 3)), quats)
+    moving = Trajectory(stamps, np.outer(np.arange(10) * 0.01, [1.0, 0.0, 0.0]), quats)
+    out = tmp_path / 'report'
+    code = cli.main(['--gt', str(write_tum(tmp_path / 'gt.txt', still)), '--est',
+                     str(write_tum(tmp_path / 'est.txt', moving)), '--out', str(out),
+                     '--no-plots'])
+    assert code == 0
+    assert 'no drift rate (no ground-truth path)' in capsys.readouterr().out
+
+    def reject(token: str) -> None:
+        raise AssertionError(f'metrics.json holds {token}, which is not JSON')
+
+    data = json.loads((out / 'metrics.json').read_text(), parse_constant=reject)
+    assert data['drift_m_per_100m'] is None
+    assert data['final_error_m'] == pytest.approx(0.09)
+
+
 def test_cli_resolves_sequence_id_under_data_root(shared: dict, tmp_path: Path) -> None:
     est_file = write_tum(tmp_path / 'est.txt', shared['est'])
     assert cli.main(['--gt', 'urban_default', '--data-root', str(shared['root']),

@@ -32,7 +32,7 @@ from vslam_weather_ros.cli.common import cli_argv, print_error
 from vslam_weather_ros.errors import (
     EvaluationError, ParameterError, SequenceError, VslamWeatherError)
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
-from vslam_weather_ros.evaluation.report import atomic_write_text, write_report
+from vslam_weather_ros.evaluation.report import atomic_write_text, json_safe, write_report
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
 from vslam_weather_ros.evaluation.trajectory import (
     read_bag, read_native_ground_truth, Trajectory, write_tum)
@@ -275,7 +275,8 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
                          'paper_metric_m': r.paper_metric_m, 'coverage': r.coverage,
                          'path_m': r.path_m, 'note': r.note} for r in rows]}
-    atomic_write_text(files['json'], json.dumps(summary, indent=2) + '\n')
+    atomic_write_text(files['json'], json.dumps(json_safe(summary), indent=2, allow_nan=False)
+                      + '\n')
     return SweepResult(tuple(rows), files)
 
 

@@ -32,9 +32,23 @@ def atomic_write_text(path: Path, text: str) -> Path:
     return path
 
 
+def json_safe(value: Any) -> Any:
+    """NaN/inf -> None (JSON ``null``): Python's ``NaN`` token is not JSON (jq, JS reject it).
+
+    Undefined metrics (drift over a path of 0 m, no RPE pairs) are NaN in the result.
+    """
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    return value
+
+
 def write_json(path: Path, result: EvaluationResult, extra: dict[str, Any] | None = None) -> Path:
-    data = {**(extra or {}), **result.summary()}
-    atomic_write_text(path, json.dumps(data, indent=2, allow_nan=True) + '\n')
+    data = json_safe({**(extra or {}), **result.summary()})
+    atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + '\n')
     return path
 
 
@@ -140,7 +154,9 @@ def format_summary(result: EvaluationResult) -> str:
         f'path: {result.path_length_m:.1f} m in {result.duration_s:.1f} s',
         f'paper metric (mean error, start-anchored, no alignment): '
         f'{result.paper_error_m:.3f} m',
-        f'final error: {result.final_error_m:.3f} m = {result.drift_m_per_100m:.2f} m per 100 m',
+        f'final error: {result.final_error_m:.3f} m = ' + (
+            f'{result.drift_m_per_100m:.2f} m per 100 m' if np.isfinite(result.drift_m_per_100m)
+            else 'no drift rate (no ground-truth path)'),
         f'ATE ({"Sim(3)" if result.config.correct_scale else "SE(3)"}-aligned): '
         f'RMSE {result.ate_m.rmse:.3f} m, mean {result.ate_m.mean:.3f}, '
         f'median {result.ate_m.median:.3f}, max {result.ate_m.max:.3f}',

@@ -92,7 +92,15 @@ def test_orbslam3_settings_parse_with_opencv(native: Path, tmp_path: Path) -> No
     t_c1_c2 = fs.getNode('Stereo.T_c1_c2').mat()
     assert t_c1_c2.shape == (4, 4) and t_c1_c2[0, 3] == pytest.approx(0.52)
     assert np.allclose(t_c1_c2[:3, :3], np.eye(3))
+    # The grey image ORB-SLAM3 tracks on: stereo_euroc loads with cv::imread (BGR), Tracking
+    # converts with RGB2GRAY if Camera.RGB else BGR2GRAY; it must be the source's true grey.
+    is_rgb = int(fs.getNode('Camera.RGB').real())
     fs.release()
+    loaded = cv2.imread(str(sorted((out / 'mav0' / 'cam0' / 'data').glob('*.png'))[0]),
+                        cv2.IMREAD_UNCHANGED)
+    gray = cv2.cvtColor(loaded, cv2.COLOR_RGB2GRAY if is_rgb else cv2.COLOR_BGR2GRAY)
+    left, _ = open_sequence(native).read_images(0)
+    assert np.array_equal(gray, cv2.cvtColor(left, cv2.COLOR_RGB2GRAY))
 
 
 def test_euroc_from_bag_encodes_same_pixels(native: Path, tmp_path: Path) -> None:

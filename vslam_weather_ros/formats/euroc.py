@@ -2,7 +2,7 @@
 
 Layout written (``<out>`` is what ``stereo_euroc``'s ``path_to_sequence_folder`` points at)::
 
-    <out>/mav0/cam0/data/<stamp_ns>.png   left  (RGB PNG; set Camera.RGB: 1)
+    <out>/mav0/cam0/data/<stamp_ns>.png   left  (colour PNG; cv::imread -> BGR: Camera.RGB: 0)
     <out>/mav0/cam0/data.csv              #timestamp [ns],filename
     <out>/mav0/cam0/sensor.yaml           T_BS, rate_hz, resolution, pinhole intrinsics, D = 0
     <out>/mav0/cam1/...                   right
@@ -71,7 +71,9 @@ def orbslam3_settings(rig: StereoRig, rate_hz: float) -> str:
         '# ORB-SLAM3 settings for a vslam_weather_ros EuRoC export (rectified stereo).\n'
         'File.version: "1.0"\n\nCamera.type: "PinHole"\n\n' + cams +
         f'Camera.width: {rig.width}\nCamera.height: {rig.height}\n'
-        f'Camera.fps: {int(round(rate_hz))}\nCamera.RGB: 1\n\n'
+        # 0 = BGR: ORB-SLAM3's examples load the PNGs with cv::imread, which returns BGR, and
+        # Tracking converts with BGR2GRAY only when Camera.RGB is 0.
+        f'Camera.fps: {int(round(rate_hz))}\nCamera.RGB: 0\n\n'
         'Stereo.ThDepth: 40.0\n'
         'Stereo.T_c1_c2: !!opencv-matrix\n  rows: 4\n  cols: 4\n  dt: f\n'
         f'  data: [1.0, 0.0, 0.0, {b:.6f}, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, '

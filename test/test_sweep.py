@@ -77,14 +77,20 @@ def test_reuses_sequences_and_refuses_to_overwrite_a_report(builtin_sweep: dict,
 
 def test_shorter_existing_sequence_is_reported_not_silent(
         builtin_sweep: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """A 30-frame sequence reused for --max-frames 40 says so (stderr and the row's note)."""
+    """A reused 30-frame 320x240 sequence for --max-frames 40 at 800x600 says so."""
     out = tmp_path / 'longer'
     args = ['--seqs', 'urban_default', '--data-root', str(builtin_sweep['data']), '--out',
             str(out), '--max-frames', '40', '--no-progress']
     assert sweep.main(args) == 0
-    assert 'only 30 of 40 frames present' in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert 'only 30 of 40 frames present' in err and 'images 320x240, not the 800x600' in err
     (row,) = list(csv.DictReader((out / 'sweep.csv').open()))
-    assert row['note'] == 'only 30 of 40 frames present' and row['frames'] == '30'
+    assert row['note'] == ('only 30 of 40 frames present; images 320x240, not the 800x600 '
+                           'asked for') and row['frames'] == '30'
+    # the same size as asked: no note
+    assert sweep.main([*args[:-3], '--max-frames', '30', '--width', '320', '--height', '240',
+                       '--out', str(tmp_path / 'same'), '--no-progress']) == 0
+    assert 'warning' not in capsys.readouterr().err
 
 
 def test_unusable_out_folder_is_one_line(tmp_path: Path,

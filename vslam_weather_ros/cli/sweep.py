@@ -85,6 +85,28 @@ def ensure_sequence(spec: SequenceSpec, options: SweepOptions) -> Path:
     return generate_sequence(spec, root, gen, progress=options.progress).path
 
 
+def reuse_notes(path: Path, frames: int, options: SweepOptions) -> list[str]:
+    """How a sequence found on disk differs from what this sweep would generate.
+
+    Existing sequences are reused, never regenerated (never overwritten), so a shorter one or
+    one at another resolution (which changes VO accuracy several-fold) would otherwise make
+    rows silently incomparable.  Each difference is a warning on stderr and a row note.
+    """
+    from vslam_weather_ros.formats.native import open_sequence
+
+    notes = []
+    if options.max_frames is not None and frames < options.max_frames:
+        notes.append(f'only {frames} of {options.max_frames} frames present')
+    rig = open_sequence(path).rig
+    if (rig.width, rig.height) != (options.width, options.height):
+        notes.append(f'images {rig.width}x{rig.height}, not the {options.width}x'
+                     f'{options.height} asked for')
+    for note in notes:
+        print(f'{PROG}: warning: {path}: {note}; scoring it as it is (remove it to '
+              f'regenerate)', file=sys.stderr, flush=True)
+    return notes
+
+
 def ground_truth(path: Path, max_frames: int | None) -> Trajectory:
     gt = read_native_ground_truth(path)
     if max_frames is not None and len(gt) > max_frames:
@@ -238,13 +260,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
         bar.set_postfix_str(spec.id)
         path = ensure_sequence(spec, options)
         gt = ground_truth(path, options.max_frames)
-        short = ''
-        if options.max_frames is not None and len(gt) < options.max_frames:
-            # A shorter sequence generated earlier is reused, not regenerated (never
-            # overwritten): say so, or its row would silently cover less route than the title.
-            short = f'only {len(gt)} of {options.max_frames} frames present'
-            print(f'{PROG}: warning: {path}: {short}; scoring those (remove it to regenerate)',
-                  file=sys.stderr, flush=True)
+        short = '; '.join(reuse_notes(path, len(gt), options))
         seq_dir = out / spec.id
         seq_dir.mkdir(parents=True, exist_ok=True)
         if options.slam == 'builtin':

@@ -3,10 +3,14 @@
 ``generate_sequence`` is the library function behind ``ros2 run vslam_weather_ros generate``: it
 builds a :class:`~vslam_weather_ros.sim.simulator.Simulator` for a sequence (world + weather),
 and streams every capture into :class:`~vslam_weather_ros.formats.native.SequenceWriter`.
-The writer encodes PNGs on worker threads (OpenCV releases the GIL), so the next frame renders
-on one core while the previous one is compressed on the other; it writes into a hidden
-``.<name>.partial-*`` folder and renames it at the end, so an interrupted run (Ctrl-C, a crash,
-a killed job) never leaves a half sequence under the final name.
+By default the simulator here only steps the physics; the left and the right camera are
+rendered and PNG-encoded by two camera processes (:mod:`~vslam_weather_ros.sim.camera_workers`)
+that replay its exact state, one per core, because a CPU rasteriser renders one view per
+thread and the pair was the bottleneck (measured ~1.7x on 2 cores, same bytes).  Without them
+(``camera_processes=False``, or injected worlds in tests) both cameras render here and the
+writer encodes on threads.  The writer writes into a hidden ``.<name>.partial-*`` folder and
+renames it at the end, so an interrupted run (Ctrl-C, a crash, a killed job) never leaves a
+half sequence under the final name.
 
 ``generate_many`` runs a list of sequences, in parallel local processes (``jobs``), after taking
 this machine's deterministic share of the list (``shard``), which is how the 36-sequence catalog

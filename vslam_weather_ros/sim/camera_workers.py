@@ -111,7 +111,10 @@ class CameraProcesses:
         try:
             message = conn.recv()
         except EOFError:
-            raise SceneError('a camera process died (out of memory? see its stderr)') from None
+            raise SceneError(
+                'a camera process exited early (see its stderr); a script that generates must '
+                "guard its entry with if __name__ == '__main__': (multiprocessing spawn "
+                're-imports it)') from None
         if message[0] == 'error':
             raise SceneError(message[1])
         if tag == 'ready' and message[0] != 'ready':

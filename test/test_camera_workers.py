@@ -1,0 +1,48 @@
+"""Parallel generation (one process per camera) writes the same bytes as one process."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.catalog import parse_sequence_id
+from vslam_weather_ros.errors import SceneError
+from vslam_weather_ros.formats.native import open_sequence
+from vslam_weather_ros.generate import generate_sequence, GenerationOptions
+from vslam_weather_ros.sim.camera_workers import CameraProcesses
+from vslam_weather_ros.sim.simulator import SimConfig
+
+RIG = StereoRig.paper(160, 120)
+
+
+def _generate(out: Path, seq_id: str, parallel: bool, depth: bool = False) -> Path:
+    opts = GenerationOptions(rig=RIG, max_frames=3, camera_processes=parallel,
+                             write_depth=depth)
+    return generate_sequence(parse_sequence_id(seq_id), out, opts, progress=False).path
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob('*'))
+            if p.is_file() and p.name != 'sequence.yaml'}
+
+
+@pytest.mark.parametrize('seq_id', ['urban_rain_100', 'terrain_dust_50'])
+def test_two_camera_processes_write_the_same_bytes_as_one(tmp_path: Path, seq_id: str) -> None:
+    # Rain: 3-D particles drawn per camera; dust: per-pixel attenuation with each depth.
+    one = _generate(tmp_path / 'one', seq_id, parallel=False, depth=True)
+    two = _generate(tmp_path / 'two', seq_id, parallel=True, depth=True)
+    a, b = _files(one), _files(two)
+    assert sorted(a) == sorted(b) and len(a) == 2 + 3 * 4  # 2 tables, 3 frames x 4 PNGs
+    different = [name for name in a if a[name] != b[name]]
+    assert not different, f'{seq_id}: files differ between 1 and 2 processes: {different}'
+    seq = open_sequence(two)
+    left, right = seq.read_images(2)
+    assert left.shape == (120, 160, 3) and (left != right).any()  # two cameras, not one twice
+    assert seq.read_depth(0) is not None
+
+
+def test_a_camera_process_that_cannot_build_its_world_is_one_error() -> None:
+    with pytest.raises(SceneError, match='camera process 0: .*nowhere'):
+        CameraProcesses(SimConfig('nowhere', rig=RIG))

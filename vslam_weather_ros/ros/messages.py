@@ -168,7 +168,7 @@ def _check_camera(camera: str) -> None:
 
 def camera_info_msg(rig: StereoRig, camera: str, stamp_ns: int,
                     frame_id: Optional[str] = None) -> CameraInfo:
-    """CameraInfo of one camera of the rectified pair: K, R = I, D = 0 (plumb_bob), P.
+    """Build the CameraInfo of one camera of the rectified pair: K, R = I, D = 0 (plumb_bob), P.
 
     The right camera's P carries Tx = -fx * baseline, as ``stereo_image_proc`` and ORB-SLAM3's
     ROS wrappers expect of a rectified pair.

@@ -100,8 +100,10 @@ def odometry_qos(reliability: str = 'reliable', depth: int = 10) -> QoSProfile:
 
 
 def static_tf_qos() -> QoSProfile:
-    """``/tf_static``: reliable, transient-local, depth 1 (what tf2's StaticTransformBroadcaster
-    and every TransformListener use), so late joiners still get the rig."""
+    """``/tf_static``: reliable, transient-local, depth 1, so late joiners still get the rig.
+
+    That is what tf2's StaticTransformBroadcaster and every TransformListener use.
+    """
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)

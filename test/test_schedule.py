@@ -273,3 +273,45 @@ def test_bag_source_pread_path_serves_what_rosbags_reads(tmp_path: Path) -> None
         closed = BagFrameSource(plain)
         closed.close()
         closed.load(0)
+
+
+# ------------------------------------------------------------------------ fast PNG decoding
+
+def test_fast_png_path_matches_opencv_and_steps_aside_for_other_pngs(tmp_path: Path) -> None:
+    import cv2
+
+    from vslam_weather_ros.formats.native import read_png_rgb
+    from vslam_weather_ros.playback.png_decode import decode_rgb8
+
+    seq = make_native_sequence(tmp_path / 'seq', frames=3, width=160, height=120)
+    source = NativeFrameSource(seq)
+    records = source.sequence.records
+    for i in range(3):
+        frame = source.load(i)
+        assert np.array_equal(frame.items[0][1], read_png_rgb(records[i].left_path))
+        assert np.array_equal(frame.items[1][1], read_png_rgb(records[i].right_path))
+    assert source._fast_png, "our writer's PNGs should take the fast path"
+    data = records[0].left_path.read_bytes()
+    assert decode_rgb8(data[:len(data) // 2]) is None          # truncated: OpenCV's turn
+    rgb = np.random.default_rng(3).integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    grey_png = cv2.imencode('.png', rgb[..., 0])[1].tobytes()
+    assert decode_rgb8(grey_png) is None                        # not RGB8
+    for strategy in (cv2.IMWRITE_PNG_STRATEGY_DEFAULT, cv2.IMWRITE_PNG_STRATEGY_FILTERED):
+        png = cv2.imencode('.png', rgb[..., ::-1], [cv2.IMWRITE_PNG_STRATEGY, strategy])[1]
+        got = decode_rgb8(png.tobytes())                        # libpng's adaptive filters
+        assert got is None or np.array_equal(got, rgb)
+    other = tmp_path / 'opencv_written'
+    (other / 'images').mkdir(parents=True)
+    for name in ('airsim_rec.txt', 'sequence.yaml', 'camera_info.csv'):
+        if (seq / name).exists():
+            (other / name).write_bytes((seq / name).read_bytes())
+    for rec in records:
+        for path in (rec.left_path, rec.right_path):
+            rng = np.random.default_rng(len(path.name))
+            grey = rng.integers(0, 256, (120, 160), dtype=np.uint8)
+            cv2.imwrite(str(other / 'images' / path.name), grey)  # colour type 0
+    mixed = NativeFrameSource(other)
+    first = mixed.load(0)
+    assert np.array_equal(first.items[0][1],
+                          read_png_rgb(other / 'images' / records[0].left_path.name))
+    assert not mixed._fast_png  # not our layout: OpenCV from the first image on, not retried

@@ -23,10 +23,13 @@ import logging
 from pathlib import Path
 from typing import Any, Callable, Optional, Protocol, Sequence
 
+import numpy as np
+
 from vslam_weather_ros.camera import CAMERAS, StereoRig
 from vslam_weather_ros.errors import SequenceError
 from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.paths import is_bag, is_native_sequence
+from vslam_weather_ros.playback.png_decode import decode_rgb8
 from vslam_weather_ros.topics import FRAME_IDS, FrameIds, TOPICS, Topics
 
 _LOG = logging.getLogger(__name__)
@@ -107,7 +110,10 @@ class NativeFrameSource:
                  ) -> None:
         from vslam_weather_ros.formats.native import open_sequence, read_png_rgb
 
-        self._read_png = read_png_rgb
+        self._read_png_general = read_png_rgb
+        #: our writer's PNG layout decodes ~1.8x faster (playback.png_decode); a sequence whose
+        #: first image is not in it (AirSim's, OpenCV's) is not tried again
+        self._fast_png = True
         self.sequence = open_sequence(path)
         self.sequence_id = self.sequence.sequence_id
         self.rig = self._checked_rig()
@@ -139,6 +145,19 @@ class NativeFrameSource:
             return StereoRig.paper().scaled(width, height)
         raise SequenceError(f'{first.left_path}: image is {width}x{height} but sequence.yaml '
                             f'declares {rig.width}x{rig.height}')
+
+    def _read_png(self, path: Path) -> np.ndarray:
+        """Decode one image: the fast path while it applies, else OpenCV (which reports errors)."""
+        if self._fast_png:
+            try:
+                data = path.read_bytes()
+            except OSError:
+                data = b''
+            rgb = decode_rgb8(data) if data else None
+            if rgb is not None:
+                return rgb
+            self._fast_png = False
+        return self._read_png_general(path)
 
     @property
     def stamps_ns(self) -> Sequence[int]:

@@ -72,3 +72,15 @@ def test_rejects_wrong_arrays(bad: np.ndarray) -> None:
 def test_rejects_bad_level() -> None:
     with pytest.raises(ValueError, match='outside 0..9'):
         png.encode_rgb8(_scene_like(), 10)
+
+
+def test_without_isal_the_standard_zlib_gives_a_valid_png(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    rgb = _scene_like()
+    fast = png.encode_rgb8(rgb, 1)
+    monkeypatch.setattr(png, '_isal_zlib', None)
+    assert not png.fast_compressor_available()
+    slow = png.encode_rgb8(rgb, 1)
+    back = cv2.imdecode(np.frombuffer(slow, np.uint8), cv2.IMREAD_COLOR_RGB)
+    np.testing.assert_array_equal(back, rgb)
+    assert slow[:33] == fast[:33]  # same signature and header; only the deflate stream differs

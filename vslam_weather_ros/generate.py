@@ -6,7 +6,8 @@ and streams every capture into :class:`~vslam_weather_ros.formats.native.Sequenc
 By default the simulator here only steps the physics; the left and the right camera are
 rendered and PNG-encoded by two camera processes (:mod:`~vslam_weather_ros.sim.camera_workers`)
 that replay its exact state, one per core, because a CPU rasteriser renders one view per
-thread and the pair was the bottleneck (measured ~1.7x on 2 cores, same bytes).  Without them
+thread and the pair was the bottleneck (same bytes; up to 1.7x the frames/s measured on 2
+cores, less when other jobs load them: see docs/simulation.md, Throughput).  Without them
 (``camera_processes=False``, or injected worlds in tests) both cameras render here and the
 writer encodes on threads.  The writer writes into a hidden ``.<name>.partial-*`` folder and
 renames it at the end, so an interrupted run (Ctrl-C, a crash, a killed job) never leaves a
@@ -61,8 +62,8 @@ class GenerationOptions:
         png_level: zlib level 0-9 of the RGB PNGs.
         workers: PNG encoder threads per sequence.
         camera_processes: render the left and right camera in two processes (one per core,
-            :mod:`~vslam_weather_ros.sim.camera_workers`); same bytes as one process, ~1.7x
-            the frames/s on 2 cores.  Ignored with an injected ``sim_factory`` (tests).
+            :mod:`~vslam_weather_ros.sim.camera_workers`); same bytes as one process, up to
+            1.7x the frames/s on 2 idle cores.  Ignored with an injected ``sim_factory``.
     """
 
     seed: int = 0

@@ -437,10 +437,13 @@ class PlayerNode(Node):
             f'{" looping" if cfg.loop else ""}, qos {cfg.qos_spec.reliability}/'
             f'{cfg.qos_spec.depth}{", paused" if cfg.start_paused else ""}')
         try:
-            if not self._wait_for_subscribers():
-                return 0
-            self._publish_static_tf()
-            self._play()
+            # Decoding starts before the wait, so the pre-roll overlaps discovery and settling.
+            with Prefetcher(self._prepare, iter(self.schedule), workers=cfg.workers,
+                            ahead=cfg.prefetch) as frames:
+                if not self._wait_for_subscribers():
+                    return 0
+                self._publish_static_tf()
+                self._play(frames)
             self._drain()
         except KeyboardInterrupt:
             pass
@@ -467,30 +470,28 @@ class PlayerNode(Node):
         stamp = time.time_ns() if self.config.restamp else first
         self._tf_pub.publish(messages.static_tf_message(self.source.rig, stamp))
 
-    def _play(self) -> None:
+    def _play(self, frames: Prefetcher[Slot, _Prepared]) -> None:
         cfg = self.config
         first = True
-        with Prefetcher(self._prepare, iter(self.schedule), workers=cfg.workers,
-                        ahead=cfg.prefetch) as frames:
-            frames.wait_ready(min(cfg.prefetch, len(self.schedule)), PREROLL_TIMEOUT_S)
-            for slot, prepared in frames:
-                if first:
-                    with self._lock:
-                        self._pacer.rebase(slot, time.monotonic_ns())
-                    first = False
-                how = self._await_turn(slot)
-                if how is None:
-                    return
-                now = time.monotonic_ns()
-                if how == 'paced' and not cfg.playback.unlimited:
-                    self._late.add(now - self._pacer.deadline_ns(slot))
-                self._publish(prepared)
-                if how == 'step':
-                    with self._lock:
-                        self._pacer.stepped(slot, time.monotonic_ns())
-                        self._step_result = (f'published frame {slot.index} '
-                                             f'(stamp {slot.stamp_ns} ns)')
-                        self._steps.pop(0).set()
+        frames.wait_ready(min(cfg.prefetch, len(self.schedule)), PREROLL_TIMEOUT_S)
+        for slot, prepared in frames:
+            if first:
+                with self._lock:
+                    self._pacer.rebase(slot, time.monotonic_ns())
+                first = False
+            how = self._await_turn(slot)
+            if how is None:
+                return
+            now = time.monotonic_ns()
+            if how == 'paced' and not cfg.playback.unlimited:
+                self._late.add(now - self._pacer.deadline_ns(slot))
+            self._publish(prepared)
+            if how == 'step':
+                with self._lock:
+                    self._pacer.stepped(slot, time.monotonic_ns())
+                    self._step_result = (f'published frame {slot.index} '
+                                         f'(stamp {slot.stamp_ns} ns)')
+                    self._steps.pop(0).set()
 
     def _drain(self) -> None:
         """Give reliable subscribers the last frames before the publishers go away."""

@@ -41,6 +41,7 @@ from vslam_weather_ros.catalog import (check_world_weather, custom_sequence, par
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.nodes.runtime import coerce_parameter, parse_cli, run_node
+from vslam_weather_ros.playback.gate import SubscriberGate
 from vslam_weather_ros.ros import messages, qos
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig, SimFrame, Simulator
 from vslam_weather_ros.topics import FRAME_IDS, TOPICS
@@ -215,12 +216,19 @@ class SimNode(Node):
         self.frames += 1
 
     def _wait_for_subscribers(self) -> bool:
-        wanted = self.config.wait_for_subscribers
-        while wanted and rclpy.ok():
-            if max(p.get_subscription_count() for p in self._image_pubs.values()) >= wanted:
+        """Hold the first frame as the player does (``playback.gate``): counts met, then quiet.
+
+        Every publisher counts, not only the first image topic: a stereo consumer whose second
+        subscription matched a moment later would otherwise miss the first frames on it.
+        """
+        gate = SubscriberGate(self.config.wait_for_subscribers)
+        pubs = [*self._image_pubs.values(), *self._info_pubs.values(), self._odom_pub]
+        while rclpy.ok():
+            counts = [p.get_subscription_count() for p in pubs]
+            if gate.update(counts, time.monotonic_ns()):
                 return True
-            time.sleep(0.05)
-        return rclpy.ok()
+            time.sleep(0.02)
+        return False
 
     def run(self) -> int:
         executor = SingleThreadedExecutor()

@@ -7,6 +7,7 @@ to them, which argparse must never see.
 
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Sequence
 
@@ -26,7 +27,13 @@ def strip_ros_args(argv: Sequence[str]) -> list[str]:
 
 
 def cli_argv(argv: Sequence[str] | None) -> list[str]:
-    """Program arguments without the program name and without ROS arguments."""
+    """Program arguments without the program name and without ROS arguments.
+
+    With ``argv=None`` we are the process's real command line, so also let SIGPIPE end us the
+    Unix way: ``evaluate ... | head`` then stops quietly instead of a BrokenPipeError traceback.
+    """
+    if argv is None and hasattr(signal, 'SIGPIPE'):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     return strip_ros_args(list(sys.argv[1:] if argv is None else argv))
 
 

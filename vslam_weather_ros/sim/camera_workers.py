@@ -21,6 +21,7 @@ from dataclasses import replace
 import multiprocessing
 from multiprocessing.connection import Connection
 import os
+import signal
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,9 @@ WORKER_LP_THREADS = '0'
 def _serve(conn: Connection, config: SimConfig, camera: int, png_level: int,
            write_depth: bool) -> None:
     """Camera process: build the world, then render+encode one camera per received state."""
+    # Ctrl-C reaches the whole process group: the main process alone handles it (drops the
+    # partial sequence, then stops us with None); a closed pipe also ends this loop.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault('MUJOCO_GL', 'egl')
     os.environ['LP_NUM_THREADS'] = WORKER_LP_THREADS  # read when the GL context is made
     try:

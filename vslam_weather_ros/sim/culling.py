@@ -112,9 +112,13 @@ class FrustumCuller:
         g = self._geoms[:n]
         rb = g['modelrbound']
         rel = g['pos'] - cam_pos.astype(np.float32)
-        pc = rel @ cam_xmat.astype(np.float32)
+        rot = cam_xmat.astype(np.float32)
+        # Element-wise products and sums only: BLAS/einsum kernels may round differently with
+        # the arrays' memory alignment, and a last-bit flip in a borderline cull or in the
+        # draw order changed a depth image between two identical runs.
+        pc = (rel[:, 0:1] * rot[0] + rel[:, 1:2] * rot[1]) + rel[:, 2:3] * rot[2]
         depth = -pc[:, 2]
-        dist = np.sqrt(np.einsum('ij,ij->i', pc, pc))
+        dist = np.sqrt((pc[:, 0] * pc[:, 0] + pc[:, 1] * pc[:, 1]) + pc[:, 2] * pc[:, 2])
         if not self.frustum:
             visible = np.ones(n, bool)
         else:

@@ -178,3 +178,24 @@ def test_depth_png_encoding_keeps_sky_and_far() -> None:
     back = native.depth_from_png_mm(native.depth_to_png_mm(depth))
     assert np.isinf(back[0, 0]) and back[0, 1] == pytest.approx(1.234, abs=1e-3)
     assert back[0, 2] == pytest.approx(65.535)
+
+
+def test_folder_without_yaml_gets_the_paper_rig_at_its_image_size(tmp_path: Path) -> None:
+    path = make_native_sequence(tmp_path / 'seq', frames=2, width=160, height=120)
+    (path / 'sequence.yaml').unlink()
+    seq = open_sequence(path)
+    assert seq.meta is None
+    assert (seq.rig.width, seq.rig.height, seq.rig.fx, seq.rig.cx) == (160, 120, 80.0, 80.0)
+
+
+def test_writer_normalises_quaternions_so_camera_poses_round_trip(tmp_path: Path) -> None:
+    meta = SequenceMeta(rig=StereoRig.paper(64, 48))
+    q = np.array([0.9, 0.0, 0.0, 0.3])  # not unit: 0.948...
+    unit = q / np.linalg.norm(q)
+    outputs = []
+    for name, quat in (('raw', q), ('unit', unit)):
+        with SequenceWriter(tmp_path / name, meta=meta) as writer:
+            writer.write(1, textured_image(48, 64, 0), textured_image(48, 64, 1),
+                         Pose(np.array([1.0, 2.0, 3.0]), quat))
+        outputs.append((tmp_path / name / 'camera_info.csv').read_text())
+    assert outputs[0] == outputs[1]

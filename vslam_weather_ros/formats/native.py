@@ -350,6 +350,33 @@ def _read_meta(root: Path) -> tuple[SequenceMeta | None, str | None]:
     return SequenceMeta.from_yaml_dict(data, path), (str(unit) if unit else None)
 
 
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) of an image, from the PNG header when it is one (no decoding)."""
+    try:
+        with open(path, 'rb') as fh:
+            head = fh.read(24)
+    except OSError as err:
+        raise SequenceError(f'{path}: cannot read image: {err.strerror}') from err
+    if head[:8] == b'\x89PNG\r\n\x1a\n' and head[12:16] == b'IHDR':
+        return int.from_bytes(head[16:20], 'big'), int.from_bytes(head[20:24], 'big')
+    height, width = read_png_rgb(path).shape[:2]
+    return width, height
+
+
+def _rig_from_images(root: Path, rec: _Table) -> StereoRig:
+    """No ``sequence.yaml`` (AirSim's own folders): the paper's rig at the images' size.
+
+    The paper's 90 deg horizontal field of view with square pixels is the honest guess; the
+    800x600 default would make CameraInfo lie about any other resolution.
+    """
+    n, fields = rec.rows[0]
+    left, _ = _split_images(rec, n, fields[rec.columns['imagefile']])
+    path = _image_path(root, rec, n, left)
+    if not path.is_file():
+        return StereoRig()  # the missing image is reported with its line below
+    return StereoRig.paper(*image_size(path))
+
+
 def open_sequence(path: str | os.PathLike[str], *, check_images: bool = True) -> NativeSequence:
     """Open and validate a sequence folder (fast: headers, lines, stamps, files exist).
 
@@ -391,7 +418,7 @@ def open_sequence(path: str | os.PathLike[str], *, check_images: bool = True) ->
         raise SequenceError(f'{root}: no ground truth ({CAMERA_FILE} missing and {REC_FILE} '
                             f'has no POS_X..Q_Z columns)')
 
-    rig = meta.rig if meta else StereoRig()
+    rig = meta.rig if meta else _rig_from_images(root, rec)
     mount = rig.mount_ned('left')
     records: list[FrameRecord] = []
     for index, ((n, fields), stamp) in enumerate(zip(rec.rows, raw_stamps)):
@@ -525,7 +552,12 @@ class SequenceWriter:
     def _queue(self, stamp_ns: int, T_ned_body: Pose,  # noqa: N803
                futures: list[Future[None]]) -> None:
         self._last_stamp = stamp_ns
-        self._pending.append(_Pending(stamp_ns, T_ned_body, futures))
+        # One canonical unit quaternion (w >= 0) before anything derives from it: the camera
+        # pose of camera_info.csv then comes out the same whether the input was normalised
+        # upstream (a bag round trip) or not, bit for bit.
+        body = Pose(np.asarray(T_ned_body.position, dtype=float),
+                    quat_normalize(T_ned_body.quat_wxyz))
+        self._pending.append(_Pending(stamp_ns, body, futures))
         self.frame_count += 1
         self._flush_done(block=len(self._pending) > self._max_pending)
 

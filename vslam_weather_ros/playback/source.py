@@ -142,7 +142,7 @@ class NativeFrameSource:
         if self.sequence.meta is None:
             _LOG.info('%s: no sequence.yaml; assuming the paper rig at %dx%d',
                       self.sequence.path, width, height)
-            return StereoRig.paper().scaled(width, height)
+            return StereoRig.paper(width, height)
         raise SequenceError(f'{first.left_path}: image is {width}x{height} but sequence.yaml '
                             f'declares {rig.width}x{rig.height}')
 

@@ -6,6 +6,8 @@ paper's rig scaled down to 320x240 (fx = 160, same field of view, same 0.52 m ba
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import mujoco
 import numpy as np
@@ -247,6 +249,12 @@ def test_missing_camera_and_fov_mismatch_are_scene_errors() -> None:
     with pytest.raises(SceneError, match='fovy'):
         StereoRenderer(model, StereoRig(width=320, height=240, fx=200.0, fy=200.0, cx=160.0,
                                         cy=120.0))
+
+
+def test_non_square_pixels_are_refused() -> None:
+    model = _scene(_stereo_scene)
+    with pytest.raises(SceneError, match=r'fx=\S+ != fy=300; MuJoCo renders square pixels'):
+        StereoRenderer(model, replace(RIG, fy=300.0))
 
 
 def test_offscreen_buffer_grows_when_too_small() -> None:

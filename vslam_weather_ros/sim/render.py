@@ -190,6 +190,9 @@ class StereoRenderer:
             raise SceneError(f'StereoRenderer needs two camera names, got {self.camera_names}')
         self.scene_hooks = list(scene_hooks)
         self.image_hooks = list(image_hooks)
+        if abs(rig.fx - rig.fy) > 1e-9 * rig.fx:
+            raise SceneError(f'rig has fx={rig.fx:g} != fy={rig.fy:g}; MuJoCo renders square '
+                             f'pixels only (use StereoRig.paper(width, height))')
         self._cam_ids = []
         for name in self.camera_names:
             cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)

@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 
 from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.catalog import ROAD_PARAMETERS
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import base_flu_to_body_ned, Pose
 from vslam_weather_ros.sim.route import Route, route_for, RouteController, StepEvent
@@ -244,7 +245,7 @@ class Simulator:
             SceneError: a road cover change (restart with the new weather instead).
         """
         built = self.config.weather
-        for name in ('road_wetness', 'road_snow', 'road_leaves'):
+        for name in ROAD_PARAMETERS:
             if getattr(weather, name) != getattr(built, name):
                 raise SceneError(f'{name} is baked into the road texture at start-up '
                                  f'({getattr(built, name):g}); restart the simulator to change it')

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 import signal
 import subprocess
@@ -176,23 +177,31 @@ def test_installed_executable_generates_custom_weather_and_refuses_to_overwrite(
     assert len(again.stderr.strip().splitlines()) == 1 and 'already exists' in again.stderr
 
 
-def test_sigterm_discards_the_unfinished_sequence(tmp_path: Path,
-                                                  ros_env: dict[str, str]) -> None:
-    """A cancelled SLURM/Kubernetes task (SIGTERM) cleans up like Ctrl-C: no temp folder."""
-    argv = [str(installed_executable('generate')), '--seq', 'urban_default', '--out',
+@pytest.mark.parametrize('selection', [['--seq', 'urban_default'],
+                                       ['--seqs', 'urban_default,urban_fog_50,urban_rain',
+                                        '--jobs', '2']])
+def test_sigterm_discards_the_unfinished_sequence(tmp_path: Path, ros_env: dict[str, str],
+                                                  selection: list[str]) -> None:
+    """A cancelled SLURM/Kubernetes task (SIGTERM) cleans up like Ctrl-C: no temp folder.
+
+    With ``--jobs`` the workers are stopped too, at once: none goes on to a queued sequence.
+    """
+    argv = [str(installed_executable('generate')), *selection, '--out',
             str(tmp_path), '--width', '64', '--height', '48', '--no-progress']
+    # Own session: if the test fails, the whole group (pool workers too) is killed, so no
+    # grandchild keeps the pipes open and hangs the test.
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=ros_env)
+                            env=ros_env, start_new_session=True)
     try:
         deadline = time.monotonic() + 60.0
-        while not any(tmp_path.glob('.urban_default.partial-*/images/*.png')):
+        while not any(tmp_path.glob('.urban_*.partial-*/images/*.png')):
             assert proc.poll() is None and time.monotonic() < deadline, proc.returncode
             time.sleep(0.1)
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=10)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
             proc.communicate()
     assert proc.returncode == 130 and 'interrupted' in err, err
     assert list(tmp_path.iterdir()) == []

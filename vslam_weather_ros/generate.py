@@ -27,6 +27,8 @@ import functools
 import multiprocessing
 import os
 from pathlib import Path
+import signal
+import threading
 import time
 from typing import Any, Callable, Sequence
 
@@ -252,10 +254,30 @@ def shard_specs(specs: Sequence[SequenceSpec], shard: tuple[int, int] | None
     return [spec for i, spec in enumerate(specs) if i % n == k]
 
 
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def sigterm_as_interrupt() -> object:
+    """Make SIGTERM unwind like Ctrl-C; returns the handler to restore (None off the main thread).
+
+    A SLURM/Kubernetes cancel or a plain ``kill`` then removes the writer's temp folder
+    instead of leaving it behind; pool workers install it too (see :func:`generate_many`).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_interrupt)
+
+
 def _worker(spec: SequenceSpec, out_dir: str, options: GenerationOptions, progress: bool,
             position: int) -> GenerationResult:
-    return generate_sequence(spec, out_dir, options, progress=progress,
-                             progress_position=position)
+    try:
+        return generate_sequence(spec, out_dir, options, progress=progress,
+                                 progress_position=position)
+    except KeyboardInterrupt:
+        # The writer has dropped its temp folder on the way out; leave now, or the pool would
+        # hand this worker the next queued sequence and finish it unreported.
+        os._exit(130)
 
 
 @dataclass(frozen=True)
@@ -302,15 +324,27 @@ def generate_many(specs: Sequence[SequenceSpec], out_dir: str | os.PathLike[str]
     opts = replace(opts, camera_processes=False)
     # spawn: a fresh interpreter per worker, no GL/EGL state inherited from the parent.
     context = multiprocessing.get_context('spawn')
-    with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=context) as pool:
+    with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=context,
+                             initializer=sigterm_as_interrupt) as pool:
         futures = {pool.submit(_worker, spec, str(out_dir), opts, progress, i % jobs): spec
                    for i, spec in enumerate(specs)}
-        for fut in as_completed(futures):
-            spec = futures[fut]
-            try:
-                done(fut.result())
-            except VslamWeatherError as err:
-                failed(spec.id, err)
+        try:
+            for fut in as_completed(futures):
+                spec = futures[fut]
+                try:
+                    done(fut.result())
+                except VslamWeatherError as err:
+                    failed(spec.id, err)
+        except KeyboardInterrupt:
+            # Ctrl-C reaches the workers by the process group, SIGTERM only us: cancel what is
+            # queued and pass SIGTERM on, so running sequences drop their temp folders now
+            # instead of finishing unreported.
+            workers = list((getattr(pool, '_processes', None) or {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in workers:
+                if proc.is_alive():
+                    proc.terminate()
+            raise
     order = {spec.id: i for i, spec in enumerate(specs)}
     results.sort(key=lambda r: order[r.sequence_id])
     return BatchOutcome(tuple(results), tuple(failures))

@@ -18,7 +18,6 @@ import argparse
 from pathlib import Path
 import signal
 import sys
-import threading
 from typing import Sequence
 
 from vslam_weather_ros.camera import StereoRig
@@ -27,7 +26,7 @@ from vslam_weather_ros.cli.common import cli_argv, print_error
 from vslam_weather_ros.errors import (CatalogError, ParameterError, SceneError,
                                       VslamWeatherError, WeatherError)
 from vslam_weather_ros.generate import (generate_many, GenerationOptions, GenerationResult,
-                                        parse_shard, shard_specs)
+                                        parse_shard, shard_specs, sigterm_as_interrupt)
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig
 from vslam_weather_ros.weather import PARAMETER_NAMES, WeatherParams
 
@@ -71,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='stamp of frame 0 in ns (default %(default)s)')
     parser.add_argument('--png-level', type=int, default=1, choices=range(10), metavar='0-9',
                         help='PNG zlib level (default %(default)s: fast, ~10%% larger than 3)')
+    parser.add_argument('--no-camera-processes', action='store_true',
+                        help='render both cameras in this process (default: one process per '
+                             'camera, ~1.3x faster on 2 free cores, slower on a loaded machine)')
     parser.add_argument('--jobs', type=int, default=1, metavar='N',
                         help='sequences generated in parallel processes (default 1)')
     parser.add_argument('--shard', default=None, metavar='K/N',
@@ -127,7 +129,8 @@ def options_from(args: argparse.Namespace) -> GenerationOptions:
                              rate_hz=args.rate, epoch_ns=args.epoch_ns,
                              max_frames=args.max_frames, overwrite=args.overwrite,
                              skip_existing=args.skip_existing, write_depth=args.depth,
-                             png_level=args.png_level)
+                             png_level=args.png_level,
+                             camera_processes=not args.no_camera_processes)
 
 
 def _report(result: GenerationResult) -> None:
@@ -158,7 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for spec in specs:
             print(f'{spec.id}\t{spec.world}\t{spec.weather.to_string()}\t{out_dir / spec.id}')
         return 0
-    previous = _sigterm_as_interrupt()
+    previous = sigterm_as_interrupt()
     try:
         outcome = generate_many(
             specs, out_dir, options, jobs=args.jobs, progress=not args.no_progress,
@@ -175,21 +178,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     return 1 if outcome.failures else 0
-
-
-def _raise_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
-def _sigterm_as_interrupt() -> object:
-    """Make SIGTERM unwind like Ctrl-C; returns the handler to restore.
-
-    A SLURM/Kubernetes cancel or a plain ``kill`` then removes the writer's temp folder
-    instead of leaving it behind.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, _raise_interrupt)
 
 
 if __name__ == '__main__':

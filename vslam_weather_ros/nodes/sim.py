@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass, fields
+import os
 import threading
 import time
 from typing import Any, Optional, Sequence
@@ -314,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parse_cli(build_parser(), argv)  # --help, or exit 2 on stray arguments, before DDS starts
+    # Both cameras render in this process and nothing else competes for the cores (no PNG
+    # encoding): two llvmpipe threads are 1.3-1.6x faster. Must be set before the GL context.
+    os.environ.setdefault('LP_NUM_THREADS', '2')
     return run_node(lambda _rest: SimNode(), argv, prog=PROG)
 
 

@@ -1,0 +1,61 @@
+"""The real ``ros2`` CLI loads every launch file and runs every executable (skips without it).
+
+``test_launch_files.py`` checks the same files as syntax trees for CI, which has no ros2cli; here
+``ros2 launch`` really builds each description (launch_ros imported, substitutions parsed,
+included files found through the ament index) and ``ros2 run`` really finds and starts each
+executable of the installed package.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import re
+import subprocess
+from test.helpers import make_native_sequence
+from test.ros2_tools import require_ros2_cli, ros2_command, run_ros2
+from test.test_launch_files import LAUNCH_DIR, LaunchFile, ROOT, setup_executables
+
+import pytest
+
+LAUNCH_FILES = sorted(p.name for p in LAUNCH_DIR.glob('*.launch.py'))
+_SHOWN_ARGUMENT = re.compile(r"^    '(\w+)':\n(?:        .*\n)*?        \(default: '(.*)'\)$",
+                             re.MULTILINE)
+
+
+@pytest.mark.parametrize('name', LAUNCH_FILES)
+def test_launch_file_shows_its_arguments(name: str) -> None:
+    result = run_ros2('launch', 'vslam_weather_ros', name, '--show-args', timeout=120)
+    assert result.returncode == 0, f'ros2 launch {name} --show-args:\n{result.stderr}'
+    shown = dict(_SHOWN_ARGUMENT.findall(result.stdout))
+    declared = LaunchFile.read(LAUNCH_DIR / name).arguments
+    assert declared, f'{name} declares no arguments?'
+    missing = set(declared) - set(shown)
+    assert not missing, f'{name}: declared but not shown by ros2 launch: {sorted(missing)}'
+    for argument, default in declared.items():
+        if isinstance(default, str) and default.startswith(str(ROOT)):
+            # The syntax tree maps the package share onto the checkout; ros2 launch names the
+            # installed share: the path inside the package must agree.
+            inside = Path(default).relative_to(ROOT)
+            assert shown[argument].endswith(f'/vslam_weather_ros/{inside}'), argument
+        elif isinstance(default, str):
+            assert shown[argument] == default, f'{name}: {argument} default'
+
+
+@pytest.mark.parametrize('executable', sorted(setup_executables()))
+def test_ros2_run_help(executable: str) -> None:
+    result = run_ros2('run', 'vslam_weather_ros', executable, '--help', timeout=120)
+    assert result.returncode == 0, f'ros2 run {executable} --help:\n{result.stderr}'
+    assert result.stdout.startswith(f'usage: {executable}'), result.stdout[:200]
+
+
+def test_play_launch_plays_a_sequence_and_ends(tmp_path: Path) -> None:
+    env = require_ros2_cli()
+    make_native_sequence(tmp_path / 'cli_seq', frames=12, sequence_id='cli_seq')
+    result = subprocess.run([*ros2_command(), 'launch', 'vslam_weather_ros', 'play.launch.py',
+                             f'path:={tmp_path / "cli_seq"}', 'rate:=0'], env=env,
+                            capture_output=True, text=True, timeout=180)
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output
+    assert 'published 12 frames' in output, output
+    assert re.search(r'\[player-1\]: process has finished cleanly', output), output
+    assert 'Traceback' not in output, output

@@ -24,6 +24,7 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
@@ -39,7 +40,7 @@ from vslam_weather_ros.playback.schedule import (LatenessStats, NS_PER_S, Pacer,
 from vslam_weather_ros.playback.source import (CAMERA_INFO_TYPE, CameraInfoPayload, Channel,
                                                FrameSource, IMAGE_TYPE, ODOMETRY_TYPE,
                                                open_source)
-from vslam_weather_ros.ros import messages, qos
+from vslam_weather_ros.ros import messages, qos, static_tf
 from vslam_weather_ros.topics import TOPICS
 
 PROG = 'player'
@@ -287,19 +288,12 @@ class PlayerNode(Node):
                   ODOMETRY_TYPE: qos.odometry_qos}
         return makers.get(channel.type_name, qos.image_qos)(reliability, spec.depth)
 
-    def _static_tf_publisher(self):  # noqa: ANN202
+    def _static_tf_publisher(self) -> Optional[Publisher]:
         if self.source.rig is None or any(ch.topic == TOPICS.tf_static for ch in self._channels):
             return None  # no rig, or the source replays its own recorded /tf_static
-        if not messages.tf2_msgs_available():
-            mounts = ', '.join(f'{cam} {self.source.rig.mount_ned(cam).tolist()}'
-                               for cam in ('left', 'right'))
-            self.get_logger().info(
-                'tf2_msgs is not installed (the PyPI Jazzy wheels lack it): not publishing '
-                f'/tf_static; base_link -> optical frames are the rig mounts (NED, m): {mounts}')
-            return None
-        from tf2_msgs.msg import TFMessage
-
-        return self.create_publisher(TFMessage, TOPICS.tf_static, qos.static_tf_qos())
+        first = self.schedule.slot(self.schedule.first).stamp_ns
+        stamp = time.time_ns() if self.config.restamp else first
+        return static_tf.publish_static_rig_tf(self, self.source.rig, stamp)
 
     # -------------------------------------------------------------------------- services
 
@@ -442,7 +436,6 @@ class PlayerNode(Node):
                             ahead=cfg.prefetch) as frames:
                 if not self._wait_for_subscribers():
                     return 0
-                self._publish_static_tf()
                 self._play(frames)
             self._drain()
         except KeyboardInterrupt:
@@ -462,13 +455,6 @@ class PlayerNode(Node):
             executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
-
-    def _publish_static_tf(self) -> None:
-        if self._tf_pub is None:
-            return
-        first = self.schedule.slot(self.schedule.first).stamp_ns
-        stamp = time.time_ns() if self.config.restamp else first
-        self._tf_pub.publish(messages.static_tf_message(self.source.rig, stamp))
 
     def _play(self, frames: Prefetcher[Slot, _Prepared]) -> None:
         cfg = self.config

@@ -43,7 +43,7 @@ from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.nodes.runtime import coerce_parameter, parse_cli, run_node
 from vslam_weather_ros.playback.gate import SubscriberGate
-from vslam_weather_ros.ros import messages, qos
+from vslam_weather_ros.ros import messages, qos, static_tf
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig, SimFrame, Simulator
 from vslam_weather_ros.topics import FRAME_IDS, TOPICS
 from vslam_weather_ros.weather import PARAMETER_NAMES, WeatherParams
@@ -158,14 +158,7 @@ class SimNode(Node):
                                                qos.odometry_qos(spec.reliability, spec.depth))
         self._clock_pub = (self.create_publisher(Clock, TOPICS.clock, qos.clock_qos())
                            if cfg.clock or not cfg.realtime else None)
-        self._tf_msg = messages.static_tf_message(cfg.rig, cfg.epoch_ns)
-        self._tf_pub = None
-        if self._tf_msg is not None:
-            self._tf_pub = self.create_publisher(type(self._tf_msg), TOPICS.tf_static,
-                                                 qos.static_tf_qos())
-        else:
-            self.get_logger().info('tf2_msgs is not installed: no /tf_static; base_link -> '
-                                   'optical frames are the rig mounts (see camera_info)')
+        self._tf_pub = static_tf.publish_static_rig_tf(self, cfg.rig, cfg.epoch_ns)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.frames = 0
         self.late_ns: list[int] = []
@@ -246,8 +239,6 @@ class SimNode(Node):
         started = time.monotonic()
         try:
             if self._wait_for_subscribers():
-                if self._tf_pub is not None:
-                    self._tf_pub.publish(self._tf_msg)
                 started = time.monotonic()
                 self._loop(started)
                 for pub in (*self._image_pubs.values(), self._odom_pub):

@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 ROOT = Path(__file__).resolve().parents[1]
-TARGETS = ['vslam_weather_ros', 'test', 'launch', 'setup.py']
+TARGETS = ['vslam_weather_ros', 'test', 'launch', 'setup.py', 'scripts/wheel_interfaces.py']
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:

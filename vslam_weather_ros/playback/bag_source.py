@@ -10,8 +10,8 @@ log times only cut the windows.
 
 ``/clock`` is left out (the player publishes its own with ``--clock``, as for native folders);
 latched topics (``/tf_static``) are published once, with the first frame.  Topics whose message
-package is not installed here (``tf2_msgs`` is not among the PyPI wheels) are skipped with a
-note the player logs.
+package is not installed here are skipped with a note the player logs (``tf2_msgs`` is
+installed: on the PyPI wheels ``scripts/setup`` generates it).
 """
 
 from __future__ import annotations

@@ -166,3 +166,18 @@ def test_ros2_topic_echo_gets_the_latched_rig(tmp_path, ros_env: dict) -> None:
     assert result.stdout.count('frame_id: base_link') == 2, result.stdout
     assert 'child_frame_id: left_camera_optical_frame' in result.stdout
     assert 'child_frame_id: right_camera_optical_frame' in result.stdout
+
+
+def test_player_replays_a_bags_own_tf_static_latched(tmp_path, ros_env: dict) -> None:
+    """An exported bag carries /tf_static (written by rosbags): the player latches that one."""
+    from vslam_weather_ros.export import export, open_source
+
+    seq = make_native_sequence(tmp_path / 'seq', frames=30, width=64, height=48)
+    bag = tmp_path / 'seq_bag'
+    export(open_source(seq), 'mcap', bag)
+    with running('player', ['--path', str(bag), '--loop'], ros_env) as proc:
+        got = _late_receive(proc)
+        proc.send_signal(2)
+        proc.communicate(timeout=30)
+    assert len(got) == 1, f'{len(got)} /tf_static messages (want the one latched sample)'
+    assert_rig_transforms(got[0], StereoRig.paper(64, 48), 1_700_000_000_000_000_000)

@@ -235,6 +235,7 @@ class PlayerNode(Node):
         self._clock_pub = (self.create_publisher(Clock, TOPICS.clock, qos.clock_qos())
                            if self.config.clock else None)
         self._tf_pub = self._static_tf_publisher()
+        self._latched_sent: set[int] = set()  # latched channels already out (loop laps)
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._pacer = Pacer(time.monotonic_ns(), paused=self.config.start_paused)
@@ -411,10 +412,14 @@ class PlayerNode(Node):
             self._clock_pub.publish(messages.clock_msg(stamp_ns))
             self._messages += 1
         for index, msg in prepared.outputs:
+            if index in self._latched_sent:
+                continue  # transient local: DDS keeps the first sample for late joiners
             if self.config.restamp and not isinstance(msg, bytes):
                 messages.set_header_stamp(msg, stamp_ns)
             self._stream_pubs[index].publish(msg)
             self._messages += 1
+            if self._channels[index].transient_local:
+                self._latched_sent.add(index)
         self._frames += 1
 
     def run(self) -> int:

@@ -58,4 +58,15 @@ def test_play_launch_plays_a_sequence_and_ends(tmp_path: Path) -> None:
     assert result.returncode == 0, output
     assert 'published 12 frames' in output, output
     assert re.search(r'\[player-1\]: process has finished cleanly', output), output
-    assert 'Traceback' not in output, output
+    assert 'Traceback' not in output and 'tf2_msgs is not installed' not in output, output
+
+
+@pytest.mark.render
+def test_sim_launch_renders_and_ends() -> None:
+    result = run_ros2('launch', 'vslam_weather_ros', 'sim.launch.py', 'width:=64', 'height:=48',
+                      'max_frames:=3', timeout=180)
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output
+    assert 'published 3 frames' in output, output
+    assert re.search(r'\[sim-1\]: process has finished cleanly', output), output
+    assert 'Traceback' not in output and 'tf2_msgs is not installed' not in output, output

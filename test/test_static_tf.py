@@ -11,6 +11,7 @@ origin, ``mount_height_m`` above it (camera.py), so in ``base_link`` the left ca
 
 from __future__ import annotations
 
+import signal
 import subprocess
 from test.helpers import make_native_sequence, running
 from test.ros2_tools import require_ros2_cli, ros2_command, run_ros2
@@ -123,13 +124,19 @@ def _late_receive(proc: subprocess.Popen, settle_s: float = 1.0) -> list[TFMessa
         listener.close()
 
 
+def _latched_from(executable: str, args: list[str], env: dict) -> list[TFMessage]:
+    """Run an installed node, join /tf_static late, stop it (SIGINT), return what came."""
+    with running(executable, args, env) as proc:
+        got = _late_receive(proc)
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=30)
+    return got
+
+
 def test_player_latches_the_rig_for_a_late_subscriber(tmp_path, ros_env: dict) -> None:
     seq = make_native_sequence(tmp_path / 'seq', frames=30, width=64, height=48)
     # Looping keeps the player (and so the latched sample) alive while we join late.
-    with running('player', ['--path', str(seq), '--loop'], ros_env) as proc:
-        got = _late_receive(proc)
-        proc.send_signal(2)
-        proc.communicate(timeout=30)
+    got = _latched_from('player', ['--path', str(seq), '--loop'], ros_env)
     assert len(got) == 1, f'{len(got)} /tf_static messages (want the one latched sample)'
     assert_rig_transforms(got[0], StereoRig.paper(64, 48), 1_700_000_000_000_000_000)
 
@@ -139,10 +146,7 @@ def test_sim_latches_the_rig_before_anyone_subscribes(ros_env: dict) -> None:
     # wait_for_subscribers holds the frames back (nothing renders); /tf_static is out already.
     args = ['--ros-args', '-p', 'seq:=urban_default', '-p', 'width:=64', '-p', 'height:=48',
             '-p', 'wait_for_subscribers:=1', '-p', 'max_frames:=1']
-    with running('sim', args, ros_env) as proc:
-        got = _late_receive(proc)
-        proc.send_signal(2)
-        proc.communicate(timeout=30)
+    got = _latched_from('sim', args, ros_env)
     assert len(got) == 1
     assert_rig_transforms(got[0], StereoRig.paper(64, 48), DEFAULT_EPOCH_NS)
 
@@ -160,7 +164,7 @@ def test_ros2_topic_echo_gets_the_latched_rig(tmp_path, ros_env: dict) -> None:
         result = run_ros2('topic', 'echo', '--once', '--no-daemon', '--qos-durability',
                           'transient_local', '--qos-reliability', 'reliable', '/tf_static',
                           'tf2_msgs/msg/TFMessage', timeout=60)
-        proc.send_signal(2)
+        proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=30)
     assert result.returncode == 0, f'{ros2_command()} topic echo: {result.stderr}'
     assert result.stdout.count('frame_id: base_link') == 2, result.stdout
@@ -175,9 +179,6 @@ def test_player_replays_a_bags_own_tf_static_latched(tmp_path, ros_env: dict) ->
     seq = make_native_sequence(tmp_path / 'seq', frames=30, width=64, height=48)
     bag = tmp_path / 'seq_bag'
     export(open_source(seq), 'mcap', bag)
-    with running('player', ['--path', str(bag), '--loop'], ros_env) as proc:
-        got = _late_receive(proc)
-        proc.send_signal(2)
-        proc.communicate(timeout=30)
+    got = _latched_from('player', ['--path', str(bag), '--loop'], ros_env)
     assert len(got) == 1, f'{len(got)} /tf_static messages (want the one latched sample)'
     assert_rig_transforms(got[0], StereoRig.paper(64, 48), 1_700_000_000_000_000_000)

@@ -443,6 +443,26 @@ def read_native_ground_truth(path: Path | str) -> Trajectory:
                       source=str(path))
 
 
+#: Estimate frames ``evaluate --est-frame`` accepts: the car, or the left camera's optical frame.
+EST_FRAMES = ('base_link', 'left_optical')
+
+
+def optical_to_base(camera: Trajectory, rig: 'StereoRig') -> Trajectory:  # noqa: F821
+    """Left-camera trajectory ``T_w_c`` (optical axes, e.g. ORB-SLAM3's ``CameraTrajectory.txt``,
+    world = the first camera frame) -> ``map`` -> ``base_link``.
+
+    ``T_map_base(t) = T_bc T_w_c(t) T_bc^-1`` with ``T_bc`` = ``base_link`` -> left optical frame
+    of the rig: the car trajectory in a map whose origin is the car at the camera world's
+    origin (the first frame for ORB-SLAM3), so start-anchored metrics compare it directly.
+    """
+    from vslam_weather_ros.frames import base_to_optical
+
+    T_bc = base_to_optical(rig.mount_ned('left')).matrix()  # noqa: N806
+    mats = T_bc @ camera.matrices() @ np.linalg.inv(T_bc)
+    return Trajectory.from_matrices(camera.stamps_ns, mats, frame_id='map',
+                                    child_frame_id='base_link', source=camera.source)
+
+
 def is_native_sequence(path: Path) -> bool:
     return path.is_dir() and (path / 'airsim_rec.txt').is_file()
 

@@ -1,0 +1,98 @@
+"""The child process that holds ORB-SLAM3 (``python -m vslam_weather_ros.slam.orbslam3_child``).
+
+ORB-SLAM3 can die of SIGSEGV or abort (``Sophus ensure failed``), which no ``try`` catches;
+so it lives alone in this process and the parent (:mod:`.orbslam3_runner`) turns its death into
+a tracking failure.  This is the only module that imports ``orbslam3`` (PyPI
+``orbslam3-python``, GPL-3), and only when run.  ORB-SLAM3's own printing (fd 1 and 2) goes to
+the log file the parent names, so the parent can quote its last words.
+
+Protocol on the inherited socket (``multiprocessing.connection``), parent -> child:
+``('frame', index, stamp_ns, height, width)`` then two ``send_bytes`` (grey left, right);
+``('finish',)``.  Child -> parent: ``('ready', info)``, ``('frame', index, state, T_cw | None,
+keyframes, process_ms)``, ``('trajectory', [(t_s, T_cw as 16 floats), ...])``, or
+``('error', message)`` for an error it could report before dying.
+"""
+
+from __future__ import annotations
+
+import argparse
+from multiprocessing.connection import Connection
+import os
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+
+def _redirect_output(log_path: str) -> None:
+    fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+    sys.stdout = os.fdopen(1, 'w', buffering=1, closefd=False)
+    sys.stderr = os.fdopen(2, 'w', buffering=1, closefd=False)
+
+
+def _pose16(mat: Any) -> list[float] | None:
+    arr = np.asarray(mat, dtype=np.float64)
+    if arr.shape != (4, 4) or not np.isfinite(arr).all():
+        return None
+    return arr.ravel().tolist()
+
+
+def serve(conn: Connection, vocabulary: str, settings: str) -> int:
+    import orbslam3
+
+    system = orbslam3.System(vocabulary, settings, orbslam3.Sensor.STEREO)
+    system.set_use_viewer(False)
+    if not system.initialize():
+        conn.send(('error', f'ORB-SLAM3 did not initialise with vocabulary {vocabulary} and '
+                            f'settings {settings} (see its log)'))
+        return 1
+    conn.send(('ready', {'version': getattr(orbslam3, '__version__', '?'), 'pid': os.getpid()}))
+    ok_state = orbslam3.TrackingState.OK
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return 0  # the parent went away: nothing left to report to
+        if msg[0] == 'finish':
+            points = system.get_trajectory_points()
+            conn.send(('trajectory', [(float(t), _pose16(T)) for t, T in points]))
+            print('orbslam3_child: trajectory sent, shutting down', flush=True)
+            system.shutdown()
+            return 0
+        _, index, stamp_ns, height, width = msg
+        left = np.frombuffer(conn.recv_bytes(), np.uint8).reshape(height, width)
+        right = np.frombuffer(conn.recv_bytes(), np.uint8).reshape(height, width)
+        t0 = time.perf_counter()
+        system.process_image_stereo(left, right, stamp_ns * 1e-9)
+        ms = (time.perf_counter() - t0) * 1e3
+        state = system.get_tracking_state()
+        pose = _pose16(system.get_frame_pose()) if state == ok_state else None
+        keyframes = int(system.get_map_info().num_keyframes)
+        conn.send(('frame', index, str(state).rsplit('.', 1)[-1], pose, keyframes, ms))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog='orbslam3_child')
+    p.add_argument('--fd', type=int, required=True, help='inherited socket to the parent')
+    p.add_argument('--vocabulary', required=True)
+    p.add_argument('--settings', required=True)
+    p.add_argument('--log', required=True)
+    args = p.parse_args(argv)
+    _redirect_output(args.log)
+    conn = Connection(args.fd)
+    try:
+        return serve(conn, args.vocabulary, args.settings)
+    except Exception as err:  # reported to the parent, then the traceback goes to the log
+        try:
+            conn.send(('error', f'{type(err).__name__}: {err}'))
+        except OSError:
+            pass
+        raise
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -13,12 +13,15 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Sequence, TYPE_CHECKING
 
 import numpy as np
 
 from vslam_weather_ros.errors import EvaluationError, VslamWeatherError
 from vslam_weather_ros.frames import matrix_to_quat, quat_normalize, quat_to_matrix
+
+if TYPE_CHECKING:
+    from vslam_weather_ros.camera import StereoRig
 
 #: Message types a bag topic may carry (rosbags spelling).
 POSE_MSGTYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/PoseStamped',
@@ -447,18 +450,25 @@ def read_native_ground_truth(path: Path | str) -> Trajectory:
 EST_FRAMES = ('base_link', 'left_optical')
 
 
-def optical_to_base(camera: Trajectory, rig: 'StereoRig') -> Trajectory:  # noqa: F821
-    """Left-camera trajectory ``T_w_c`` (optical axes, e.g. ORB-SLAM3's ``CameraTrajectory.txt``,
-    world = the first camera frame) -> ``map`` -> ``base_link``.
+def optical_to_base_matrices(T_w_c: np.ndarray, rig: StereoRig) -> np.ndarray:  # noqa: N803
+    """(..., 4, 4) left-camera poses (optical axes) -> car poses: ``T_bc T_w_c T_bc^-1``.
 
-    ``T_map_base(t) = T_bc T_w_c(t) T_bc^-1`` with ``T_bc`` = ``base_link`` -> left optical frame
-    of the rig: the car trajectory in a map whose origin is the car at the camera world's
-    origin (the first frame for ORB-SLAM3), so start-anchored metrics compare it directly.
+    ``T_bc`` is ``base_link`` -> the rig's left optical frame; the result is the car in a map
+    whose origin is the car when the camera was at the camera world's origin.
     """
     from vslam_weather_ros.frames import base_to_optical
 
     T_bc = base_to_optical(rig.mount_ned('left')).matrix()  # noqa: N806
-    mats = T_bc @ camera.matrices() @ np.linalg.inv(T_bc)
+    return T_bc @ np.asarray(T_w_c, dtype=float) @ np.linalg.inv(T_bc)
+
+
+def optical_to_base(camera: Trajectory, rig: StereoRig) -> Trajectory:
+    """Left-camera trajectory (ORB-SLAM3's ``CameraTrajectory.txt``) -> ``map``->``base_link``.
+
+    ORB-SLAM3 writes ``T_w_c`` with the world = the first camera frame, so the car starts at the
+    identity and start-anchored metrics (the paper's) compare it directly with the ground truth.
+    """
+    mats = optical_to_base_matrices(camera.matrices(), rig)
     return Trajectory.from_matrices(camera.stamps_ns, mats, frame_id='map',
                                     child_frame_id='base_link', source=camera.source)
 

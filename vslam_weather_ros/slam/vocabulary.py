@@ -166,6 +166,20 @@ def _kmeanspp(words: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray
     return np.asarray(chosen)
 
 
+def _majorities(bits: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
+    """Majority centroid of every non-empty label group, in label order.
+
+    ``bits`` is the (n, 256) uint8 unpacked descriptors, unpacked once per node.
+    """
+    out = []
+    for c in range(k):
+        members = bits[labels == c]
+        if len(members):
+            counts = members.sum(axis=0, dtype=np.int32)
+            out.append(np.packbits((2 * counts >= len(members)).astype(np.uint8)))
+    return np.stack(out)
+
+
 def k_majority(desc: np.ndarray, k: int, rng: np.random.Generator,
                max_iterations: int) -> tuple[np.ndarray, np.ndarray]:
     """Cluster (n, 32) descriptors into at most k groups; returns (centres, labels).
@@ -173,6 +187,7 @@ def k_majority(desc: np.ndarray, k: int, rng: np.random.Generator,
     Empty groups are dropped (their centre would describe nothing).
     """
     words = _as_words(desc)
+    bits = np.unpackbits(desc, axis=1)
     centres = desc[_kmeanspp(words, k, rng)]
     labels = None
     for _ in range(max_iterations):
@@ -180,11 +195,7 @@ def k_majority(desc: np.ndarray, k: int, rng: np.random.Generator,
         if labels is not None and np.array_equal(new, labels):
             break
         labels = new
-        groups = [np.flatnonzero(labels == c) for c in range(len(centres))]
-        keep = [g for g in groups if len(g)]
-        centres = np.stack([majority(desc[g]) for g in keep])
-        if len(keep) != len(groups):
-            labels = None  # ids shifted: reassign before comparing again
+        centres = _majorities(bits, labels, len(centres))
     labels = hamming(words, _as_words(centres)).argmin(axis=1)
     return centres, labels
 
@@ -193,7 +204,7 @@ def build_tree(desc: np.ndarray, k: int, levels: int, *, seed: int = 0,
                max_iterations: int = 10) -> _Tree:
     """Hierarchical k-majority tree over (n, 32) uint8 descriptors, breadth first.
 
-    As DBoW2's ``HKmeansStep``: a group of at most k descriptors gets one child per distinct
+    As DBoW2's ``HKmeansStep``: a group of at most k descriptors gets one child per
     descriptor; a child holding one descriptor, or at depth ``levels``, is a leaf (a word).
     """
     rng = np.random.default_rng(seed)
@@ -203,13 +214,11 @@ def build_tree(desc: np.ndarray, k: int, levels: int, *, seed: int = 0,
     while head < len(queue):
         node, level, members = queue[head]
         head += 1
-        group = desc[members]
-        if len(np.unique(group, axis=0)) <= k:
-            uniq = np.unique(group, axis=0)
-            for d in uniq:
+        if len(members) <= k:
+            for d in desc[members]:
                 tree.add(node, d)
             continue
-        centres, labels = k_majority(group, k, rng, max_iterations)
+        centres, labels = k_majority(desc[members], k, rng, max_iterations)
         for c, centre in enumerate(centres):
             child = tree.add(node, centre)
             sub = members[labels == c]
@@ -228,28 +237,31 @@ def _child_table(tree: _Tree, k: int) -> tuple[np.ndarray, np.ndarray]:
     return ids, all_desc[np.maximum(ids, 0)]
 
 
-def transform(tree: _Tree, desc: np.ndarray, k: int) -> np.ndarray:
+def transform(tree: _Tree, desc: np.ndarray, k: int,
+              table: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Leaf node id of each descriptor: descend to the nearest child, as DBoW2's transform."""
-    ids, child_desc = _child_table(tree, k)
+    ids, child_desc = table if table is not None else _child_table(tree, k)
     words = _as_words(desc)
     node = np.zeros(len(desc), np.int64)
     for _ in range(64):  # deeper than any DBoW2 tree; stops at the leaves
         inner = np.flatnonzero(ids[node, 0] >= 0)
         if not len(inner):
             return node
-        cand = child_desc[node[inner]]                  # (m, k, 4)
-        dist = np.bitwise_count(cand ^ words[inner, None, :]).sum(axis=2, dtype=np.int32)
-        dist[ids[node[inner]] < 0] = np.iinfo(np.int32).max
-        node[inner] = ids[node[inner], dist.argmin(axis=1)]
+        for start in range(0, len(inner), 65536):
+            part = inner[start:start + 65536]
+            cand = child_desc[node[part]]                  # (m, k, 4)
+            dist = np.bitwise_count(cand ^ words[part, None, :]).sum(axis=2, dtype=np.int32)
+            dist[ids[node[part]] < 0] = np.iinfo(np.int32).max
+            node[part] = ids[node[part], dist.argmin(axis=1)]
     raise AssertionError('vocabulary tree deeper than 64 levels')
 
 
 def idf_weights(tree: _Tree, per_image: Sequence[np.ndarray], k: int) -> np.ndarray:
     """Node weights: ``log(N / n_i)`` on leaves seen in n_i of the N images, else 0 (DBoW2)."""
-    seen = np.zeros(len(tree.parents), np.int64)
-    for desc in per_image:
-        if len(desc):
-            seen[np.unique(transform(tree, desc, k))] += 1
+    leaves = transform(tree, np.concatenate(per_image), k)
+    image_of = np.repeat(np.arange(len(per_image)), [len(d) for d in per_image])
+    pairs = np.unique(image_of * len(tree.parents) + leaves)  # (image, word) once each
+    seen = np.bincount(pairs % len(tree.parents), minlength=len(tree.parents))
     weights = np.zeros(len(tree.parents))
     hit = seen > 0
     weights[hit] = np.log(len(per_image) / seen[hit])

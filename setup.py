@@ -17,6 +17,9 @@ EXECUTABLES = {
     'export': 'vslam_weather_ros.cli.export:main',
     'evaluate': 'vslam_weather_ros.cli.evaluate:main',
     'sweep': 'vslam_weather_ros.cli.sweep:main',
+    # optional ORB-SLAM3 back-end (orbslam3-python, GPL-3, installed separately)
+    'orbslam3': 'vslam_weather_ros.nodes.orbslam3:main',
+    'vocabulary': 'vslam_weather_ros.cli.vocabulary:main',
 }
 
 setup(

@@ -13,11 +13,13 @@ from pathlib import Path
 import sys
 from typing import Sequence
 
+from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.cli.common import cli_argv, print_error
 from vslam_weather_ros.errors import EvaluationError, VslamWeatherError
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig, EvaluationResult
 from vslam_weather_ros.evaluation.report import format_summary, write_report
-from vslam_weather_ros.evaluation.trajectory import load_trajectory, read_bag, Trajectory
+from vslam_weather_ros.evaluation.trajectory import (
+    EST_FRAMES, load_trajectory, optical_to_base, read_bag, Trajectory)
 from vslam_weather_ros.topics import TOPICS
 
 PROG = 'evaluate'
@@ -41,6 +43,20 @@ def load_ground_truth(spec: str, *, data_root: str | None = None,
     return load_trajectory(located.path)
 
 
+def ground_truth_rig(spec: str, *, data_root: str | None = None) -> StereoRig:
+    """The rig of the ground-truth sequence (its ``sequence.yaml``), else the paper's."""
+    from vslam_weather_ros.formats.native import open_sequence
+    from vslam_weather_ros.paths import data_root as resolve_root, locate
+
+    path = Path(spec)
+    if not path.exists() and '/' not in spec:
+        located = locate(spec, resolve_root(data_root))
+        path = located.path if located is not None else path
+    if path.is_dir() and (path / 'airsim_rec.txt').is_file():
+        return open_sequence(path).rig
+    return StereoRig()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG, description='Score an estimated trajectory against ground truth '
@@ -50,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
                         'or TUM/CSV file')
     parser.add_argument('--est', required=True, metavar='FILE|BAG',
                         help='estimate: TUM file, CSV, rosbag2 folder or .mcap')
+    parser.add_argument('--est-frame', choices=EST_FRAMES, default='base_link',
+                        help='what --est describes: the car (map->base_link, default) or the '
+                        "left camera's optical frame (T_w_c in the first camera frame, as "
+                        "ORB-SLAM3's CameraTrajectory.txt), converted through the rig")
     parser.add_argument('--topic', default=None,
                         help='pose topic in an estimate bag (default: the only '
                         'Odometry/PoseStamped topic)')
@@ -98,6 +118,8 @@ class EvaluateRun:
 def run(args: argparse.Namespace, config: EvaluationConfig) -> EvaluateRun:
     gt = load_ground_truth(args.gt, data_root=args.data_root, topic=args.gt_topic)
     est = load_trajectory(args.est, topic=args.topic)
+    if args.est_frame == 'left_optical':
+        est = optical_to_base(est, ground_truth_rig(args.gt, data_root=args.data_root))
     result = evaluate(gt, est, config)
     files: dict[str, Path] = {}
     if args.out is not None:

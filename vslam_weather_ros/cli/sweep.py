@@ -11,12 +11,18 @@ the sequence to it over DDS with the ``player``, records its pose topic (``--sla
 Odometry or PoseStamped) with the ``recorder`` and scores the bag: any ROS 2 stereo SLAM that
 reads ``/stereo/{left,right}/{image_raw,camera_info}`` plugs in this way (use ``--ros-args -r``
 in CMD to remap its own topic names).
+
+``--slam orbslam3`` runs the real ORB-SLAM3 (stereo; optional, GPL-3: ``./scripts/setup
+--with-orbslam3``) offline over the frames, in a child process so that a crash or a hang is a
+row (``crash`` column, with the frame) and never a lost sweep; the rows also carry ORB-SLAM3's
+lost frames, new maps and ms/frame.  Its vocabulary is ``--vocabulary FILE`` or ours, built
+once and cached (``vocabulary``).
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import json
 import os
 from pathlib import Path
@@ -61,6 +67,8 @@ class SweepOptions:
     discovery_timeout_s: float = 30.0
     overwrite: bool = False
     progress: bool = True
+    vocabulary: str | None = None
+    frame_timeout_s: float = 60.0
 
 
 # --------------------------------------------------------------------------- sequences
@@ -123,6 +131,34 @@ def run_builtin(path: Path, options: SweepOptions) -> tuple[Trajectory | None, d
     run = run_sequence(str(path), config, max_frames=options.max_frames)
     traj = run.trajectory()
     return (traj if len(traj) else None), run.stats
+
+
+def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
+                 options: SweepOptions) -> tuple[Trajectory | None, dict]:
+    """ORB-SLAM3 offline in a child process; its crash is in the stats, never raised."""
+    from vslam_weather_ros.slam.orbslam3_runner import run_sequence
+
+    run, rig = run_sequence(path, vocabulary, max_frames=options.max_frames,
+                            log_path=work_dir / 'orbslam3.log',
+                            frame_timeout_s=options.frame_timeout_s)
+    atomic_write_text(work_dir / 'orbslam3.json',
+                      json.dumps(json_safe(run.stats()), indent=2) + '\n')
+    return run.trajectory(rig), run.stats()
+
+
+def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
+    """(note, SweepRow fields) from :meth:`Orbslam3Run.stats`."""
+    crash = stats.get('crash', '')
+    parts = [f'{stats["lost"]} frames lost'] if stats.get('lost') else []
+    if stats.get('never_initialised'):
+        parts.append('never initialised')
+    if stats.get('new_maps'):
+        parts.append(f'{stats["new_maps"]} new maps')
+    if stats.get('loops'):
+        parts.append(f'{stats["loops"]} loop/merge detections')
+    fields = {'slam_lost_frames': stats.get('lost', 0), 'new_maps': stats.get('new_maps', 0),
+              'crash': crash, 'ms_per_frame': stats.get('ms_per_frame')}
+    return '; '.join(parts), fields
 
 
 def _executable(name: str) -> str:
@@ -254,6 +290,16 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                               f'{err.strerror or err}') from err
     from tqdm import tqdm
 
+    vocabulary = None
+    if options.slam == 'orbslam3':
+        from vslam_weather_ros.slam.orbslam3_runner import orbslam3_available
+        from vslam_weather_ros.slam.vocabulary import resolve_vocabulary
+
+        why = orbslam3_available()
+        if why:
+            raise ParameterError(f'--slam orbslam3: {why}')
+        vocabulary = resolve_vocabulary(
+            options.vocabulary, progress=lambda m: print(f'{PROG}: {m}', file=sys.stderr))
     rows: list[SweepRow] = []
     bar = tqdm(options.specs, desc='sweep', unit='seq', disable=not options.progress)
     for spec in bar:
@@ -263,9 +309,14 @@ def run_sweep(options: SweepOptions) -> SweepResult:
         short = '; '.join(reuse_notes(path, len(gt), options))
         seq_dir = out / spec.id
         seq_dir.mkdir(parents=True, exist_ok=True)
+        extra: dict = {}
         if options.slam == 'builtin':
             est, stats = run_builtin(path, options)
             note = f'{stats.get("lost", 0)} frames lost' if stats.get('lost') else ''
+        elif options.slam == 'orbslam3':
+            assert vocabulary is not None
+            est, stats = run_orbslam3(path, seq_dir, vocabulary, options)
+            note, extra = _orbslam3_row_fields(stats)
         else:
             from vslam_weather_ros.formats.native import open_sequence
 
@@ -273,12 +324,14 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                 else 30.0
             est, stats = run_external(path, seq_dir, options, rate_hz)
             note = stats.get('note', '')
-        rows.append(_row(spec, gt, est, seq_dir, '; '.join(n for n in (short, note) if n)))
+        rows.append(replace(_row(spec, gt, est, seq_dir,
+                                 '; '.join(n for n in (short, note) if n)), **extra))
         if options.progress:
             r = rows[-1]
             tqdm.write(f'{spec.id}: {r.cell()} m (coverage {100 * r.coverage:.0f} %, '
                        f'{r.path_m:.1f} m)')
-    slam_name = 'baseline stereo VO' if options.slam == 'builtin' else options.slam
+    slam_name = {'builtin': 'baseline stereo VO', 'orbslam3': 'ORB-SLAM3 stereo'}.get(
+        options.slam, options.slam)
     title = (f'Weather sweep, {slam_name}'
              + (f', first {options.max_frames} frames' if options.max_frames else ''))
     files = {
@@ -290,7 +343,9 @@ def run_sweep(options: SweepOptions) -> SweepResult:
     summary = {'title': title, 'slam': options.slam, 'max_frames': options.max_frames,
                'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
                          'paper_metric_m': r.paper_metric_m, 'coverage': r.coverage,
-                         'path_m': r.path_m, 'note': r.note} for r in rows]}
+                         'path_m': r.path_m, 'slam_lost_frames': r.slam_lost_frames,
+                         'new_maps': r.new_maps, 'crash': r.crash,
+                         'ms_per_frame': r.ms_per_frame, 'note': r.note} for r in rows]}
     atomic_write_text(files['json'], json.dumps(json_safe(summary), indent=2, allow_nan=False)
                       + '\n')
     return SweepResult(tuple(rows), files)
@@ -304,9 +359,14 @@ def build_parser() -> argparse.ArgumentParser:
         'Table-3-shaped report (Markdown, CSV, bar chart).')
     p.add_argument('--seqs', required=True, metavar='ID[,ID...]',
                    help='comma-separated catalog ids, or all / urban / terrain')
-    p.add_argument('--slam', default='builtin', metavar='builtin|CMD',
-                   help='builtin = baseline VO offline; else a command that starts a ROS 2 '
+    p.add_argument('--slam', default='builtin', metavar='builtin|orbslam3|CMD',
+                   help='builtin = baseline VO offline; orbslam3 = ORB-SLAM3 offline in a '
+                   'child process (optional, GPL-3); else a command that starts a ROS 2 '
                    'SLAM node (played to over DDS)')
+    p.add_argument('--vocabulary', default=None, metavar='FILE',
+                   help='ORB-SLAM3 vocabulary (ORBvoc.txt); default: ours, built and cached')
+    p.add_argument('--frame-timeout', type=float, default=60.0, metavar='S',
+                   help='--slam orbslam3: a frame unanswered this long is a hang')
     p.add_argument('--slam-topic', default='/vo/odom', help='pose topic of the SLAM command')
     p.add_argument('--slam-type', default='nav_msgs/msg/Odometry',
                    choices=('nav_msgs/msg/Odometry', 'geometry_msgs/msg/PoseStamped'),
@@ -342,7 +402,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             slam_topic=args.slam_topic, slam_type=args.slam_type, max_frames=args.max_frames,
             data_root=args.data_root, width=args.width, height=args.height, seed=args.seed,
             rate=args.rate, vo_params=args.vo_params, overwrite=args.overwrite,
-            progress=not args.no_progress)
+            progress=not args.no_progress, vocabulary=args.vocabulary,
+            frame_timeout_s=args.frame_timeout)
         result = run_sweep(options)
     except VslamWeatherError as err:
         print_error(PROG, err)

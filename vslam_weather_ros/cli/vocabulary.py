@@ -34,7 +34,7 @@ def add_training_arguments(p: argparse.ArgumentParser) -> None:
                    help='tree depth L (default %(default)s: up to k^L words)')
     g.add_argument('--world-seed', type=int, default=d.world_seed,
                    help='world seed of the training renders; keep it different from the '
-                   'tracked sequences\' seed (default %(default)s)')
+                   "tracked sequences' seed (default %(default)s)")
     g.add_argument('--worlds', default=','.join(d.worlds),
                    help='worlds whose routes are rendered (default %(default)s)')
     g.add_argument('--pairs-per-world', type=int, default=d.pairs_per_world,

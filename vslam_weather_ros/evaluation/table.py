@@ -39,7 +39,9 @@ PAPER_TABLE3: dict[str, float | None] = {
 WORLD_ORDER = ('urban', 'terrain')
 CSV_FIELDS = ('sequence_id', 'world', 'family', 'level', 'status', 'paper_metric_m',
               'final_error_m', 'drift_m_per_100m', 'ate_rmse_m', 'coverage', 'frames',
-              'matched', 'lost_frames', 'path_m', 'paper_orbslam3_m', 'note')
+              'matched', 'lost_frames', 'path_m', 'paper_orbslam3_m', 'ratio_to_default',
+              'paper_ratio_to_default', 'slam_lost_frames', 'new_maps', 'crash',
+              'ms_per_frame', 'note')
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,12 @@ class SweepRow:
     matched: int = 0
     path_m: float = 0.0
     note: str = ''
+    #: What the SLAM itself reported, where it does (ORB-SLAM3): frames it did not track after
+    #: starting, maps it started anew, how it died, its own time per frame.
+    slam_lost_frames: int | None = None
+    new_maps: int | None = None
+    crash: str = ''
+    ms_per_frame: float | None = None
 
     @property
     def spec(self):  # noqa: ANN201 - catalog.SequenceSpec
@@ -71,6 +79,45 @@ class SweepRow:
         if self.paper_metric_m is None:
             return 'lost'
         return f'{self.paper_metric_m:.2f}' + ('*' if self.coverage < 1.0 else '')
+
+
+def ratios_to_default(rows: Sequence[SweepRow]) -> dict[str, tuple[float | None, float | None]]:
+    """Per id: (our error / our ``<world>_default``, paper's / paper's default), None if unknown.
+
+    What the paper's pattern is about: how much a weather hurts relative to clear weather in the
+    same world, not the absolute metres of another engine.
+    """
+    ours = {r.sequence_id: r.paper_metric_m for r in rows}
+    out: dict[str, tuple[float | None, float | None]] = {}
+    for r in rows:
+        base_id = f'{r.spec.world}_default'
+        base, paper_base = ours.get(base_id), PAPER_TABLE3.get(base_id)
+        paper = PAPER_TABLE3.get(r.spec.id)
+        mine = (r.paper_metric_m / base if r.paper_metric_m is not None and base else None)
+        theirs = (paper / paper_base if paper is not None and paper_base else None)
+        out[r.sequence_id] = (mine, theirs)
+    return out
+
+
+def tracking_table(rows: Sequence[SweepRow]) -> list[str]:
+    """Markdown lines: ratio to the world's default beside the paper's, and how tracking went."""
+    ratio = ratios_to_default(rows)
+
+    def f(v: float | None, fmt: str = '.2f') -> str:
+        return '' if v is None else format(v, fmt)
+    lines = ['| sequence | error (m) | x default | paper (m) | paper x default | coverage | '
+             'lost frames | new maps | crash | ms/frame |', '|---|---|---|---|---|---|---|---|'
+             '---|---|']
+    for r in _sorted(rows):
+        ref = PAPER_TABLE3.get(r.spec.id, math.nan)
+        paper = 'lost' if ref is None else '-' if math.isnan(ref) else f'{ref:.2f}'
+        mine, theirs = ratio[r.sequence_id]
+        lost = r.slam_lost_frames if r.slam_lost_frames is not None else r.frames - r.matched
+        lines.append(f'| {r.sequence_id} | {f(r.paper_metric_m) or "lost"} | {f(mine)} | '
+                     f'{paper} | {f(theirs)} | {100 * r.coverage:.1f} % | {lost} | '
+                     f'{"" if r.new_maps is None else r.new_maps} | {r.crash} | '
+                     f'{f(r.ms_per_frame, ".1f")} |')
+    return lines
 
 
 def _level_label(family: str, level: int) -> str:
@@ -119,10 +166,13 @@ def markdown_table(rows: Sequence[SweepRow], *, title: str = '') -> str:
         lines.append(f'| {r.sequence_id} | {r.status} | {f(r.paper_metric_m)} | '
                      f'{f(r.final_error_m)} | {f(r.drift_m_per_100m)} | {f(r.ate_rmse_m)} | '
                      f'{100 * r.coverage:.1f} % | {r.path_m:.1f} |')
+    lines += ['', "### Tracking, and the ratio to the world's clear weather", '']
+    lines += tracking_table(rows)
     return '\n'.join(lines) + '\n'
 
 
 def write_csv(path: Path, rows: Sequence[SweepRow]) -> Path:
+    ratio = ratios_to_default(rows)
     tmp = path.with_name(f'.{path.name}.partial')
     with tmp.open('w', newline='') as out:
         writer = csv.DictWriter(out, fieldnames=CSV_FIELDS)
@@ -141,9 +191,17 @@ def write_csv(path: Path, rows: Sequence[SweepRow]) -> Path:
                 'coverage': f'{r.coverage:.6f}', 'frames': r.frames, 'matched': r.matched,
                 'lost_frames': r.frames - r.matched, 'path_m': f'{r.path_m:.3f}',
                 'paper_orbslam3_m': 'lost' if ref is None else '' if math.isnan(ref) else ref,
-                'note': r.note})
+                'ratio_to_default': _opt(ratio[r.sequence_id][0]),
+                'paper_ratio_to_default': _opt(ratio[r.sequence_id][1]),
+                'slam_lost_frames': '' if r.slam_lost_frames is None else r.slam_lost_frames,
+                'new_maps': '' if r.new_maps is None else r.new_maps, 'crash': r.crash,
+                'ms_per_frame': _opt(r.ms_per_frame), 'note': r.note})
     tmp.replace(path)
     return path
+
+
+def _opt(value: float | None) -> str:
+    return '' if value is None else f'{value:.6f}'
 
 
 def bar_chart(path: Path, rows: Sequence[SweepRow], *, title: str = '') -> Path:

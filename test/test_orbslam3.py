@@ -1,0 +1,300 @@
+"""ORB-SLAM3 as a back-end: our vocabulary, tracking accuracy, crashes, the node over DDS.
+
+The vocabulary tests need only numpy and MuJoCo.  The others run the real ORB-SLAM3
+(``orbslam3-python``, GPL-3, installed by ``./scripts/setup --with-orbslam3`` and by
+``./scripts/test``) and skip with that reason where it is missing.  One small vocabulary (k=8,
+L=3, from a few renders of world seed 1) and one short generated ``urban_default`` (seed 0,
+400x300) serve them all, to keep the module near a minute on two cores.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+import signal
+import subprocess
+from test.helpers import installed_executable
+import time
+
+import numpy as np
+import pytest
+
+from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.evaluation.trajectory import (
+    optical_to_base, read_native_ground_truth, Trajectory, write_tum)
+from vslam_weather_ros.formats.native import open_sequence
+from vslam_weather_ros.frames import Pose, R_FRD_OPTICAL
+from vslam_weather_ros.slam import vocabulary as voc
+from vslam_weather_ros.slam.orbslam3_runner import orbslam3_available
+
+needs_orbslam3 = pytest.mark.skipif(orbslam3_available() is not None,
+                                    reason=orbslam3_available() or '')
+SMALL = voc.VocabularyParams(k=8, levels=3, worlds=('urban',), pairs_per_world=6, width=800,
+                             height=600)
+FRAMES = 90
+SIZE = (400, 300)
+
+
+@pytest.fixture(scope='module')
+def small_vocabulary(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return voc.train(SMALL, tmp_path_factory.mktemp('voc') / 'voc.txt').path
+
+
+@pytest.fixture(scope='module')
+def sequence(tmp_path_factory: pytest.TempPathFactory, ros_env: dict[str, str]) -> Path:
+    root = tmp_path_factory.mktemp('seq')
+    res = subprocess.run([str(installed_executable('generate')), '--seq', 'urban_default',
+                          '--out', str(root), '--max-frames', str(FRAMES), '--width',
+                          str(SIZE[0]), '--height', str(SIZE[1]), '--no-progress'],
+                         capture_output=True, text=True, env=ros_env, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    return root / 'urban_default'
+
+
+# --------------------------------------------------------------------------- vocabulary
+
+def test_hamming_and_majority_match_the_definitions() -> None:
+    rng = np.random.default_rng(3)
+    a = rng.integers(0, 256, (50, 32), dtype=np.uint8)
+    b = rng.integers(0, 256, (7, 32), dtype=np.uint8)
+    want = np.array([[sum(bin(int(x) ^ int(y)).count('1') for x, y in zip(r, c)) for c in b]
+                     for r in a])
+    assert np.array_equal(voc.hamming(voc._as_words(a), voc._as_words(b)), want)
+    bits = np.unpackbits(a[:5], axis=1)  # 5 members: a bit needs >= 3 of them
+    assert np.array_equal(np.unpackbits(voc.majority(a[:5])), (bits.sum(0) >= 3).astype(int))
+    even = np.unpackbits(a[:4], axis=1)  # 4 members: 2 of them suffice (DBoW2 rounds up)
+    assert np.array_equal(np.unpackbits(voc.majority(a[:4])), (even.sum(0) >= 2).astype(int))
+
+
+def test_small_vocabulary_file_format(small_vocabulary: Path) -> None:
+    text = small_vocabulary.read_text()
+    assert text.split('\n', 1)[0] == '8 3 0 0'
+    assert not text.endswith('\n'), 'ORB-SLAM would read an empty last line as a node'
+    info = voc.read_vocabulary(small_vocabulary)
+    assert info.nodes <= voc.expected_node_bound(8, 3)
+    assert 0.8 * 8 ** 3 <= info.words <= 8 ** 3
+    lines = [ln.split() for ln in text.split('\n')[1:]]
+    parents = np.array([int(ln[0]) for ln in lines])
+    leaf = np.array([int(ln[1]) for ln in lines])
+    weights = np.array([float(ln[-1]) for ln in lines])
+    assert (parents < np.arange(1, len(lines) + 1)).all()       # parents come first
+    assert np.bincount(parents).max() <= 8                      # at most k children
+    assert (weights[leaf == 0] == 0).all() and (weights[leaf == 1] >= 0).all()
+    # IDF log(N / n_i) on the words, N = 12 images; a word in every image weighs 0
+    assert (weights[leaf == 1] > 0).mean() > 0.5 and weights.max() <= np.log(12) + 1e-6
+    assert leaf.sum() == info.words
+
+
+def test_training_is_deterministic_and_rejects_a_trailing_newline(tmp_path: Path) -> None:
+    desc = np.random.default_rng(0).integers(0, 256, (3000, 32), dtype=np.uint8)
+    one = voc.build_tree(desc, 6, 3, seed=4)
+    two = voc.build_tree(desc, 6, 3, seed=4)
+    assert one.parents == two.parents
+    assert all(np.array_equal(a, b) for a, b in zip(one.descriptors, two.descriptors))
+    text = voc.vocabulary_text(one, voc.idf_weights(one, [desc[:1500], desc[1500:]], 6), 6, 3)
+    bad = tmp_path / 'bad.txt'
+    bad.write_text(text + '\n')
+    with pytest.raises(voc.ParameterError, match='ends with a newline'):
+        voc.read_vocabulary(bad)
+    bad.write_bytes(b'\x00\x01binary')
+    with pytest.raises(voc.ParameterError, match='not "k L scoring weighting"'):
+        voc.read_header(bad)
+
+
+def test_cache_key_follows_the_parameters() -> None:
+    assert SMALL.cache_name() != voc.VocabularyParams().cache_name()
+    assert SMALL.cache_name() == voc.VocabularyParams(**SMALL.__dict__).cache_name()
+    assert voc.VocabularyParams().cache_name().startswith('orbvoc_k10_L5_seed1_')
+    with pytest.raises(voc.ParameterError, match='k=30'):
+        voc.VocabularyParams(k=30)
+
+
+@needs_orbslam3
+def test_orbslam3_loads_our_vocabulary(small_vocabulary: Path, tmp_path: Path) -> None:
+    from vslam_weather_ros.slam.orbslam3_runner import Orbslam3Process
+
+    log = tmp_path / 'orbslam3.log'
+    with Orbslam3Process(small_vocabulary, StereoRig.paper(*SIZE), 30.0, log_path=log) as proc:
+        assert proc.info['pid'] == proc.pid
+        proc.finish()
+        assert proc.close() == 0
+    assert 'Vocabulary loaded' in log.read_text()
+
+
+# --------------------------------------------------------------------------- conversions
+
+def test_est_frame_left_optical_matches_the_rig(sequence: Path, tmp_path: Path,
+                                                ros_env: dict[str, str]) -> None:
+    """camera_info.csv (left camera, NED/FRD) -> optical T_c0_c -> evaluate: zero error."""
+    seq = open_sequence(sequence)
+    T_ned_opt = [Pose.from_matrix(_with_rotation(r.T_ned_camera.matrix(), R_FRD_OPTICAL))
+                 .matrix() for r in seq.records]  # noqa: N806
+    T_c0_c = np.linalg.inv(T_ned_opt[0]) @ np.stack(T_ned_opt)  # noqa: N806
+    cam = Trajectory.from_matrices(seq.stamps_ns, T_c0_c)
+    tum = write_tum(tmp_path / 'CameraTrajectory.txt', cam)
+    gt = read_native_ground_truth(sequence)
+    base = optical_to_base(cam, seq.rig)
+    rel_gt = np.linalg.inv(gt.matrices()[0]) @ gt.matrices()
+    assert np.allclose(base.matrices(), rel_gt, atol=1e-6)
+    out = tmp_path / 'eval'
+    res = subprocess.run([str(installed_executable('evaluate')), '--gt', str(sequence),
+                          '--est', str(tum), '--est-frame', 'left_optical', '--out', str(out),
+                          '--no-plots'], capture_output=True, text=True, env=ros_env,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['paper_mean_error_m'] < 1e-5
+    # the same file read as base_link is far off: the flag is what makes it right
+    res = subprocess.run([str(installed_executable('evaluate')), '--gt', str(sequence),
+                          '--est', str(tum), '--out', str(tmp_path / 'raw'), '--no-plots'],
+                         capture_output=True, text=True, env=ros_env, timeout=120)
+    assert res.returncode == 0, res.stderr
+    raw = json.loads((tmp_path / 'raw' / 'metrics.json').read_text())
+    assert raw['paper_mean_error_m'] > 1.0
+
+
+def _with_rotation(T: np.ndarray, R: np.ndarray) -> np.ndarray:  # noqa: N803
+    out = T.copy()
+    out[:3, :3] = T[:3, :3] @ R
+    return out
+
+
+# --------------------------------------------------------------------------- ORB-SLAM3 runs
+
+@needs_orbslam3
+def test_offline_orbslam3_tracks_a_generated_sequence(small_vocabulary: Path, sequence: Path,
+                                                      tmp_path: Path,
+                                                      ros_env: dict[str, str]) -> None:
+    cam_tum, stats = tmp_path / 'CameraTrajectory.txt', tmp_path / 'run.json'
+    res = subprocess.run([str(installed_executable('orbslam3')), '--path', str(sequence),
+                          '--vocabulary', str(small_vocabulary), '--camera-tum', str(cam_tum),
+                          '--tum', str(tmp_path / 'base.txt'), '--json', str(stats)],
+                         capture_output=True, text=True, env=ros_env, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    run = json.loads(stats.read_text())
+    print(res.stdout.strip())
+    assert run['frames'] == FRAMES and run['crash'] == '' and run['final_trajectory']
+    assert run['tracked'] >= FRAMES - 2 and run['new_maps'] == 0, run
+    out = tmp_path / 'eval'
+    res = subprocess.run([str(installed_executable('evaluate')), '--gt', str(sequence),
+                          '--est', str(cam_tum), '--est-frame', 'left_optical', '--out',
+                          str(out), '--no-plots'], capture_output=True, text=True,
+                         env=ros_env, timeout=120)
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads((out / 'metrics.json').read_text())
+    print(f"ORB-SLAM3 {FRAMES} frames: paper metric {metrics['paper_mean_error_m']:.3f} m over "
+          f"{metrics['path_length_m']:.1f} m, coverage {metrics['coverage']:.3f}")
+    assert metrics['coverage'] >= 0.97
+    # measured 0.02-0.05 m over ~16 m at 400x300; 1 % of the path is a clear failure line
+    assert metrics['paper_mean_error_m'] < 0.01 * metrics['path_length_m'], metrics
+    # the base_link TUM it wrote scores the same as the camera file converted by evaluate
+    base = subprocess.run([str(installed_executable('evaluate')), '--gt', str(sequence),
+                           '--est', str(tmp_path / 'base.txt'), '--out', str(tmp_path / 'e2'),
+                           '--no-plots'], capture_output=True, text=True, env=ros_env,
+                          timeout=120)
+    assert base.returncode == 0, base.stderr
+    other = json.loads((tmp_path / 'e2' / 'metrics.json').read_text())
+    assert abs(other['paper_mean_error_m'] - metrics['paper_mean_error_m']) < 1e-6
+
+
+@needs_orbslam3
+def test_a_crash_in_the_child_is_a_tracking_failure(small_vocabulary: Path,
+                                                    sequence: Path) -> None:
+    import os
+
+    from vslam_weather_ros.slam.orbslam3_runner import run_sequence
+
+    def segfault_at_10(proc, reply) -> None:  # noqa: ANN001
+        if reply.index == 10:
+            os.kill(proc.pid, signal.SIGSEGV)
+
+    run, rig = run_sequence(sequence, small_vocabulary, max_frames=30,
+                            observer=segfault_at_10)
+    assert run.failure is not None and run.failure.kind == 'crash (SIGSEGV)'
+    assert run.failure.frame == 11 and run.states[-1] == 'CRASHED' and run.frames == 12
+    assert run.stats()['crash_frame'] == 11 and 'crash (SIGSEGV) at frame 11' in run.stats()['crash']
+    traj = run.trajectory(rig)  # the per-frame poses up to the crash are kept
+    assert traj is not None and 8 <= len(traj) <= 11
+
+
+@needs_orbslam3
+def test_sweep_reports_a_hang_as_a_row(small_vocabulary: Path, sequence: Path,
+                                       tmp_path: Path, ros_env: dict[str, str]) -> None:
+    data = tmp_path / 'data'
+    data.mkdir()
+    (data / 'urban_default').symlink_to(sequence)
+    out = tmp_path / 'sweep'
+    res = subprocess.run([str(installed_executable('sweep')), '--seqs', 'urban_default',
+                          '--slam', 'orbslam3', '--vocabulary', str(small_vocabulary),
+                          '--data-root', str(data), '--max-frames', '20', '--out', str(out),
+                          '--frame-timeout', '0.001', '--no-progress', '--width',
+                          str(SIZE[0]), '--height', str(SIZE[1])],
+                         capture_output=True, text=True, env=ros_env, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads((out / 'sweep.json').read_text())
+    row = summary['rows'][0]
+    assert row['status'] == 'lost' and 'hang at frame 0' in row['crash'], row
+    assert 'hang at frame 0' in (out / 'sweep.md').read_text()
+
+
+# --------------------------------------------------------------------------- the node
+
+def test_config_yaml_mirrors_the_node_defaults() -> None:
+    from dataclasses import asdict
+
+    import yaml
+
+    from vslam_weather_ros.nodes.orbslam3 import Orbslam3NodeConfig
+
+    path = Path(__file__).resolve().parent.parent / 'config' / 'orbslam3.yaml'
+    params = yaml.safe_load(path.read_text())['orbslam3']['ros__parameters']
+    assert params == asdict(Orbslam3NodeConfig())
+
+
+@pytest.mark.dds
+@needs_orbslam3
+def test_node_publishes_odometry_over_dds(small_vocabulary: Path, sequence: Path,
+                                          ros_env: dict[str, str]) -> None:
+    import rclpy
+    from nav_msgs.msg import Odometry
+
+    from vslam_weather_ros.ros import qos
+
+    rclpy.init()
+    listener = rclpy.create_node('orbslam3_test_listener')
+    got: list[Odometry] = []
+    listener.create_subscription(Odometry, '/orbslam3/odom', got.append, qos.odometry_qos())
+    node = subprocess.Popen([str(installed_executable('orbslam3')), '--vocabulary',
+                             str(small_vocabulary)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=ros_env)
+    try:
+        deadline = time.monotonic() + 60
+        while listener.count_publishers('/orbslam3/odom') < 1:
+            assert time.monotonic() < deadline and node.poll() is None, 'node did not start'
+            rclpy.spin_once(listener, timeout_sec=0.1)
+        player = subprocess.Popen([str(installed_executable('player')), '--path', str(sequence),
+                                   '--rate', '0.5', '--wait-for-subscribers', '1'],
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                  env=ros_env)
+        deadline = time.monotonic() + 120
+        while player.poll() is None and time.monotonic() < deadline:
+            rclpy.spin_once(listener, timeout_sec=0.1)
+        settle = time.monotonic() + 5
+        while time.monotonic() < settle:
+            rclpy.spin_once(listener, timeout_sec=0.1)
+        assert player.returncode == 0, player.communicate()[0]
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            log, _ = node.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            log, _ = node.communicate()
+        listener.destroy_node()
+        rclpy.try_shutdown()
+    print(log[-1500:])
+    assert 'orbslam3 done' in log and 'tracking state OK' in log, log[-3000:]
+    assert len(got) >= 0.8 * FRAMES, (len(got), log[-3000:])
+    assert got[0].header.frame_id == 'map' and got[0].child_frame_id == 'base_link'
+    xs = [m.pose.pose.position.x for m in got]
+    assert xs[-1] > 5.0  # the car drives forward (+x of base_link at the start)

@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 import signal
 import subprocess
+import sys
 from test.helpers import installed_executable
 import time
 
@@ -212,7 +213,8 @@ def test_a_crash_in_the_child_is_a_tracking_failure(small_vocabulary: Path,
                             observer=segfault_at_10)
     assert run.failure is not None and run.failure.kind == 'crash (SIGSEGV)'
     assert run.failure.frame == 11 and run.states[-1] == 'CRASHED' and run.frames == 12
-    assert run.stats()['crash_frame'] == 11 and 'crash (SIGSEGV) at frame 11' in run.stats()['crash']
+    stats = run.stats()
+    assert stats['crash_frame'] == 11 and 'crash (SIGSEGV) at frame 11' in stats['crash']
     traj = run.trajectory(rig)  # the per-frame poses up to the crash are kept
     assert traj is not None and 8 <= len(traj) <= 11
 
@@ -298,3 +300,16 @@ def test_node_publishes_odometry_over_dds(small_vocabulary: Path, sequence: Path
     assert got[0].header.frame_id == 'map' and got[0].child_frame_id == 'base_link'
     xs = [m.pose.pose.position.x for m in got]
     assert xs[-1] > 5.0  # the car drives forward (+x of base_link at the start)
+
+
+def test_the_core_never_imports_orbslam3(ros_env: dict[str, str]) -> None:
+    """GPL-3 stays optional: importing our modules, adapters included, loads none of it."""
+    code = ('import sys\n'
+            'import vslam_weather_ros.cli.sweep, vslam_weather_ros.cli.evaluate\n'
+            'import vslam_weather_ros.cli.vocabulary, vslam_weather_ros.slam.orbslam3_runner\n'
+            'import vslam_weather_ros.slam.orbslam3_child, vslam_weather_ros.nodes.orbslam3\n'
+            'print(sorted(m for m in sys.modules if m.startswith("orbslam3")))\n')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         env=ros_env, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == '[]'

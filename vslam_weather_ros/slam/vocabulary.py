@@ -38,8 +38,8 @@ from vslam_weather_ros.errors import ParameterError
 #: Bumped whenever training or the file layout changes (part of the cache key).
 TRAINING_VERSION = 1
 DESCRIPTOR_BYTES = 32
-#: Modules whose change changes the renders (so the cache key follows the worlds' code).
-_WORLD_SOURCES = ('sim/world.py', 'sim/textures.py', 'sim/render.py', 'sim/route.py')
+#: The simulator's sources: the cache key follows them, so new worlds or textures retrain.
+_WORLD_SOURCES = 'sim'
 
 
 @dataclass(frozen=True)
@@ -94,10 +94,9 @@ class VocabularyParams:
 def _world_code_digest() -> str:
     root = Path(__file__).resolve().parent.parent
     sha = hashlib.sha256()
-    for rel in _WORLD_SOURCES:
-        path = root / rel
-        sha.update(rel.encode())
-        sha.update(path.read_bytes() if path.is_file() else b'-')
+    for path in sorted((root / _WORLD_SOURCES).rglob('*.py')):
+        sha.update(str(path.relative_to(root)).encode())
+        sha.update(path.read_bytes())
     return sha.hexdigest()[:16]
 
 

@@ -313,3 +313,18 @@ def test_the_core_never_imports_orbslam3(ros_env: dict[str, str]) -> None:
                          env=ros_env, timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == '[]'
+
+
+def test_report_gives_ratios_to_the_worlds_default_beside_the_papers() -> None:
+    from vslam_weather_ros.evaluation.table import markdown_table, ratios_to_default, SweepRow
+
+    rows = [SweepRow('urban_default', 0.5, coverage=1.0, frames=10, matched=10),
+            SweepRow('urban_fog_100', 2.0, coverage=0.9, frames=10, matched=9,
+                     slam_lost_frames=1, new_maps=1, loops=2, ms_per_frame=40.0),
+            SweepRow('terrain_dust_75', None, frames=10, crash='ORB-SLAM3 crash (SIGSEGV)')]
+    ratio = ratios_to_default(rows)
+    assert ratio['urban_fog_100'] == (4.0, pytest.approx(3.76 / 1.71))
+    assert ratio['terrain_dust_75'] == (None, None)  # no terrain_default; paper: lost
+    md = markdown_table(rows)
+    assert '| urban_fog_100 | 2.00 | 4.00 | 3.76 | 2.20 | 90.0 % | 1 | 1 | 2 |  | 40.0 |' in md
+    assert '| terrain_dust_75 | lost |  | lost |  | 0.0 % | 10 |  |  | ORB-SLAM3 crash' in md

@@ -157,7 +157,8 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
     if stats.get('loops'):
         parts.append(f'{stats["loops"]} loop/merge detections')
     fields = {'slam_lost_frames': stats.get('lost', 0), 'new_maps': stats.get('new_maps', 0),
-              'crash': crash, 'ms_per_frame': stats.get('ms_per_frame')}
+              'loops': stats.get('loops', 0), 'crash': crash,
+              'ms_per_frame': stats.get('ms_per_frame')}
     return '; '.join(parts), fields
 
 
@@ -344,7 +345,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
                          'paper_metric_m': r.paper_metric_m, 'coverage': r.coverage,
                          'path_m': r.path_m, 'slam_lost_frames': r.slam_lost_frames,
-                         'new_maps': r.new_maps, 'crash': r.crash,
+                         'new_maps': r.new_maps, 'loops': r.loops, 'crash': r.crash,
                          'ms_per_frame': r.ms_per_frame, 'note': r.note} for r in rows]}
     atomic_write_text(files['json'], json.dumps(json_safe(summary), indent=2, allow_nan=False)
                       + '\n')

@@ -40,7 +40,7 @@ WORLD_ORDER = ('urban', 'terrain')
 CSV_FIELDS = ('sequence_id', 'world', 'family', 'level', 'status', 'paper_metric_m',
               'final_error_m', 'drift_m_per_100m', 'ate_rmse_m', 'coverage', 'frames',
               'matched', 'lost_frames', 'path_m', 'paper_orbslam3_m', 'ratio_to_default',
-              'paper_ratio_to_default', 'slam_lost_frames', 'new_maps', 'crash',
+              'paper_ratio_to_default', 'slam_lost_frames', 'new_maps', 'loops', 'crash',
               'ms_per_frame', 'note')
 
 
@@ -59,9 +59,10 @@ class SweepRow:
     path_m: float = 0.0
     note: str = ''
     #: What the SLAM itself reported, where it does (ORB-SLAM3): frames it did not track after
-    #: starting, maps it started anew, how it died, its own time per frame.
+    #: starting, maps it started anew, loop/merge detections, how it died, its time per frame.
     slam_lost_frames: int | None = None
     new_maps: int | None = None
+    loops: int | None = None
     crash: str = ''
     ms_per_frame: float | None = None
 
@@ -106,8 +107,8 @@ def tracking_table(rows: Sequence[SweepRow]) -> list[str]:
     def f(v: float | None, fmt: str = '.2f') -> str:
         return '' if v is None else format(v, fmt)
     lines = ['| sequence | error (m) | x default | paper (m) | paper x default | coverage | '
-             'lost frames | new maps | crash | ms/frame |', '|---|---|---|---|---|---|---|---|'
-             '---|---|']
+             'lost frames | new maps | loops | crash | ms/frame |',
+             '|---|---|---|---|---|---|---|---|---|---|---|']
     for r in _sorted(rows):
         ref = PAPER_TABLE3.get(r.spec.id, math.nan)
         paper = 'lost' if ref is None else '-' if math.isnan(ref) else f'{ref:.2f}'
@@ -115,7 +116,8 @@ def tracking_table(rows: Sequence[SweepRow]) -> list[str]:
         lost = r.slam_lost_frames if r.slam_lost_frames is not None else r.frames - r.matched
         lines.append(f'| {r.sequence_id} | {f(r.paper_metric_m) or "lost"} | {f(mine)} | '
                      f'{paper} | {f(theirs)} | {100 * r.coverage:.1f} % | {lost} | '
-                     f'{"" if r.new_maps is None else r.new_maps} | {r.crash} | '
+                     f'{"" if r.new_maps is None else r.new_maps} | '
+                     f'{"" if r.loops is None else r.loops} | {r.crash} | '
                      f'{f(r.ms_per_frame, ".1f")} |')
     return lines
 
@@ -194,7 +196,8 @@ def write_csv(path: Path, rows: Sequence[SweepRow]) -> Path:
                 'ratio_to_default': _opt(ratio[r.sequence_id][0]),
                 'paper_ratio_to_default': _opt(ratio[r.sequence_id][1]),
                 'slam_lost_frames': '' if r.slam_lost_frames is None else r.slam_lost_frames,
-                'new_maps': '' if r.new_maps is None else r.new_maps, 'crash': r.crash,
+                'new_maps': '' if r.new_maps is None else r.new_maps,
+                'loops': '' if r.loops is None else r.loops, 'crash': r.crash,
                 'ms_per_frame': _opt(r.ms_per_frame), 'note': r.note})
     tmp.replace(path)
     return path

@@ -135,15 +135,28 @@ def run_builtin(path: Path, options: SweepOptions) -> tuple[Trajectory | None, d
 
 def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
                  options: SweepOptions) -> tuple[Trajectory | None, dict]:
-    """ORB-SLAM3 offline in a child process; its crash is in the stats, never raised."""
+    """ORB-SLAM3 offline in a child process; its crash is in the stats, never raised.
+
+    Beside the final trajectory (scored in the row) the per-frame poses as tracked go to
+    ``estimate_online.txt`` with their paper metric in ``orbslam3.json``: a large final error
+    with a small online one is a (false) loop closure, not drift.
+    """
     from vslam_weather_ros.slam.orbslam3_runner import run_sequence
 
     run, rig = run_sequence(path, vocabulary, max_frames=options.max_frames,
                             log_path=work_dir / 'orbslam3.log',
                             frame_timeout_s=options.frame_timeout_s)
-    atomic_write_text(work_dir / 'orbslam3.json',
-                      json.dumps(json_safe(run.stats()), indent=2) + '\n')
-    return run.trajectory(rig), run.stats()
+    stats = run.stats()
+    online = run.trajectory(rig, online=True)
+    if online is not None:
+        write_tum(work_dir / 'estimate_online.txt', online)
+        try:
+            stats['online_paper_metric_m'] = evaluate(
+                ground_truth(path, options.max_frames), online, EvaluationConfig()).paper_error_m
+        except EvaluationError:
+            pass
+    atomic_write_text(work_dir / 'orbslam3.json', json.dumps(json_safe(stats), indent=2) + '\n')
+    return run.trajectory(rig), stats
 
 
 def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
@@ -156,6 +169,8 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
         parts.append(f'{stats["new_maps"]} new maps')
     if stats.get('loops'):
         parts.append(f'{stats["loops"]} loop/merge detections')
+    if stats.get('online_paper_metric_m') is not None:
+        parts.append(f'online (as tracked) {stats["online_paper_metric_m"]:.2f} m')
     fields = {'slam_lost_frames': stats.get('lost', 0), 'new_maps': stats.get('new_maps', 0),
               'loops': stats.get('loops', 0), 'crash': crash,
               'ms_per_frame': stats.get('ms_per_frame')}

@@ -278,9 +278,13 @@ class Orbslam3Run:
     def ms_per_frame(self) -> float:
         return float(np.mean(self.process_ms)) if self.process_ms else 0.0
 
-    def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """(stamps_ns, T_cw stack) of the best trajectory there is: final, else per frame."""
-        if self.final_T_cw:
+    def camera_poses(self, *, online: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps_ns, T_cw stack) of the best trajectory there is: final, else per frame.
+
+        ``online``: always the per-frame poses as tracked (before later bundle adjustment and
+        loop closures moved them), e.g. to tell a false loop closure from drift.
+        """
+        if self.final_T_cw and not online:
             idx = sorted(self.final_T_cw)
             return self.stamps_ns[idx], np.stack([self.final_T_cw[i] for i in idx])
         idx = [i for i, T in enumerate(self.frame_T_cw) if T is not None]
@@ -288,11 +292,11 @@ class Orbslam3Run:
             return np.zeros(0, np.int64), np.zeros((0, 4, 4))
         return self.stamps_ns[idx], np.stack([self.frame_T_cw[i] for i in idx])
 
-    def trajectory(self, rig: StereoRig):  # -> Trajectory | None
+    def trajectory(self, rig: StereoRig, *, online: bool = False):  # -> Trajectory | None
         """``map`` -> ``base_link`` (the rig's left camera mount), None without any pose."""
         from vslam_weather_ros.evaluation.trajectory import optical_to_base, Trajectory
 
-        stamps, T_cw = self.camera_poses()  # noqa: N806
+        stamps, T_cw = self.camera_poses(online=online)  # noqa: N806
         if not len(stamps):
             return None
         T_wc = np.linalg.inv(T_cw)  # noqa: N806

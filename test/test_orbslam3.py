@@ -239,6 +239,29 @@ def test_sweep_reports_a_hang_as_a_row(small_vocabulary: Path, sequence: Path,
     assert 'hang at frame 0' in (out / 'sweep.md').read_text()
 
 
+@needs_orbslam3
+def test_sweep_scores_the_median_of_runs(small_vocabulary: Path, sequence: Path,
+                                         tmp_path: Path, ros_env: dict[str, str]) -> None:
+    data = tmp_path / 'data'
+    data.mkdir()
+    (data / 'urban_default').symlink_to(sequence)
+    out = tmp_path / 'sweep'
+    res = subprocess.run([str(installed_executable('sweep')), '--seqs', 'urban_default',
+                          '--slam', 'orbslam3', '--vocabulary', str(small_vocabulary),
+                          '--data-root', str(data), '--max-frames', '30', '--out', str(out),
+                          '--runs', '3', '--no-progress', '--width', str(SIZE[0]),
+                          '--height', str(SIZE[1])],
+                         capture_output=True, text=True, env=ros_env, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    row = json.loads((out / 'sweep.json').read_text())['rows'][0]
+    runs = [json.loads((out / 'urban_default' / f'run{k}' / 'orbslam3.json').read_text())
+            for k in range(3)]
+    assert all(r['frames'] == 30 and r['crash'] == '' for r in runs)
+    assert 'median of 3 runs' in row['note'] and row['crash'] == '', row
+    assert row['status'] == 'ok' and row['paper_metric_m'] < 0.1, row
+    assert row['ms_per_frame'] > 0 and row['loops'] == 0
+
+
 # --------------------------------------------------------------------------- the node
 
 def test_config_yaml_mirrors_the_node_defaults() -> None:

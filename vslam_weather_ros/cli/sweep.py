@@ -69,6 +69,7 @@ class SweepOptions:
     progress: bool = True
     vocabulary: str | None = None
     frame_timeout_s: float = 60.0
+    runs: int = 1
 
 
 # --------------------------------------------------------------------------- sequences
@@ -159,9 +160,42 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
     return run.trajectory(rig), stats
 
 
+def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: SweepOptions,
+                        gt: Trajectory) -> tuple[Trajectory | None, dict]:
+    """``options.runs`` ORB-SLAM3 runs (it is not deterministic: threads); the median one.
+
+    Each run has its own folder ``run<k>/`` when there are several; the row is the run with the
+    median paper metric (unscorable runs count as infinitely bad), its stats gain ``runs`` (every
+    run's metric, None = lost) and ``crashes`` (how many runs died).
+    """
+    if options.runs == 1:
+        return run_orbslam3(path, seq_dir, vocabulary, options)
+    outcomes = []
+    for k in range(options.runs):
+        work = seq_dir / f'run{k}'
+        work.mkdir(parents=True, exist_ok=True)
+        est, stats = run_orbslam3(path, work, vocabulary, options)
+        try:
+            metric = evaluate(gt, est, EvaluationConfig()).paper_error_m if est else None
+        except EvaluationError:
+            metric = None
+        outcomes.append((metric, est, stats))
+
+    def badness(i: int) -> tuple[bool, float]:
+        return outcomes[i][0] is None, outcomes[i][0] or 0.0
+    order = sorted(range(len(outcomes)), key=badness)
+    metric, est, stats = outcomes[order[(len(order) - 1) // 2]]
+    stats = dict(stats, runs=[o[0] for o in outcomes],
+                 crashes=sum(bool(o[2].get('crash')) for o in outcomes),
+                 median_run=order[(len(order) - 1) // 2])
+    return est, stats
+
+
 def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
     """(note, SweepRow fields) from :meth:`Orbslam3Run.stats`."""
     crash = stats.get('crash', '')
+    if stats.get('crashes') and not crash:
+        crash = f'{stats["crashes"]} of {len(stats["runs"])} runs crashed'
     parts = [f'{stats["lost"]} frames lost'] if stats.get('lost') else []
     if stats.get('never_initialised'):
         parts.append('never initialised')
@@ -169,6 +203,10 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
         parts.append(f'{stats["new_maps"]} new maps')
     if stats.get('loops'):
         parts.append(f'{stats["loops"]} loop/merge detections')
+    if stats.get('runs'):
+        runs = ' / '.join('lost' if m is None else f'{m:.2f}' for m in stats['runs'])
+        parts.append(f'median of {len(stats["runs"])} runs ({runs} m; row = run '
+                     f'{stats["median_run"]}), {stats["crashes"]} crashed')
     if stats.get('online_paper_metric_m') is not None:
         parts.append(f'online (as tracked) {stats["online_paper_metric_m"]:.2f} m')
     fields = {'slam_lost_frames': stats.get('lost', 0), 'new_maps': stats.get('new_maps', 0),
@@ -331,7 +369,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
             note = f'{stats.get("lost", 0)} frames lost' if stats.get('lost') else ''
         elif options.slam == 'orbslam3':
             assert vocabulary is not None
-            est, stats = run_orbslam3(path, seq_dir, vocabulary, options)
+            est, stats = run_orbslam3_median(path, seq_dir, vocabulary, options, gt)
             note, extra = _orbslam3_row_fields(stats)
         else:
             from vslam_weather_ros.formats.native import open_sequence
@@ -383,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='ORB-SLAM3 vocabulary (ORBvoc.txt); default: ours, built and cached')
     p.add_argument('--frame-timeout', type=float, default=60.0, metavar='S',
                    help='--slam orbslam3: a frame unanswered this long is a hang')
+    p.add_argument('--runs', type=int, default=1, metavar='N',
+                   help='--slam orbslam3: runs per sequence, the row is the median one '
+                   '(ORB-SLAM3 is not deterministic; the issue asks for 3)')
     p.add_argument('--slam-topic', default='/vo/odom', help='pose topic of the SLAM command')
     p.add_argument('--slam-type', default='nav_msgs/msg/Odometry',
                    choices=('nav_msgs/msg/Odometry', 'geometry_msgs/msg/PoseStamped'),
@@ -408,6 +449,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(cli_argv(argv))
     if args.max_frames is not None and args.max_frames < 3:
         parser.error(f'--max-frames {args.max_frames}: need at least 3 frames to score')
+    if args.runs < 1:
+        parser.error(f'--runs {args.runs}: must be >= 1')
     if args.rate <= 0:
         parser.error(f'--rate {args.rate}: must be > 0 for a SLAM command')
     if args.slam.strip() == '':
@@ -419,7 +462,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             data_root=args.data_root, width=args.width, height=args.height, seed=args.seed,
             rate=args.rate, vo_params=args.vo_params, overwrite=args.overwrite,
             progress=not args.no_progress, vocabulary=args.vocabulary,
-            frame_timeout_s=args.frame_timeout)
+            frame_timeout_s=args.frame_timeout, runs=args.runs)
         result = run_sweep(options)
     except VslamWeatherError as err:
         print_error(PROG, err)

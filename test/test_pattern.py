@@ -1,0 +1,57 @@
+"""The Table-3 pattern checks (issue 9) on made-up sweep rows, and the script over sweep.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+from vslam_weather_ros.evaluation.pattern import check_pattern
+
+SCRIPT = Path(__file__).resolve().parent.parent / 'scripts' / 'check_table3_pattern'
+
+
+def _row(seq: str, err: float | None, coverage: float = 1.0, new_maps: int = 0,
+         crash: str = '') -> dict:
+    return {'sequence_id': seq, 'paper_metric_m': err, 'coverage': coverage,
+            'new_maps': new_maps, 'crash': crash}
+
+
+def paper_like() -> list[dict]:
+    rows = [_row('urban_default', 1.0), _row('urban_fog_100', 2.2), _row('urban_dust_100', 1.5),
+            _row('terrain_default', 12.0), _row('terrain_snow', 200.0),
+            _row('terrain_rain', 8.0), _row('terrain_leaves', 30.0)]
+    rows += [_row(f'terrain_fog_{lv}', e) for lv, e in ((25, 10.0), (50, 45.0), (75, 60.0),
+                                                        (100, 80.0))]
+    rows += [_row('terrain_dust_25', 11.0), _row('terrain_dust_50', 17.0),
+             _row('terrain_dust_75', None, 0.1), _row('terrain_dust_100', 50.0, 0.6, 2)]
+    return rows
+
+
+def test_the_papers_pattern_passes() -> None:
+    checks = check_pattern(paper_like())
+    assert [c.verdict for c in checks] == ['pass'] * 5 + ['info'] * 2, [c.line() for c in checks]
+    assert '0.67x (paper 0.62x)' in checks[-2].detail
+
+
+def test_each_departure_fails_its_check() -> None:
+    rows = {r['sequence_id']: r for r in paper_like()}
+    rows['urban_fog_100'] = _row('urban_fog_100', 2.2, new_maps=1)      # a map reset
+    rows['terrain_fog_75'] = _row('terrain_fog_75', 40.0)               # not rising
+    rows['terrain_dust_50'] = _row('terrain_dust_50', 17.0, crash='ORB-SLAM3 crash (SIGABRT)')
+    rows['terrain_default'] = _row('terrain_default', 4.0)              # only 4x urban
+    rows['terrain_snow'] = _row('terrain_snow', 3.0)
+    verdicts = {c.name: c.verdict for c in check_pattern(list(rows.values()))}
+    assert list(verdicts.values())[:5] == ['fail'] * 5, verdicts
+
+
+def test_script_reports_missing_rows_and_exit_code(tmp_path: Path) -> None:
+    (tmp_path / 'sweep.json').write_text(json.dumps({'rows': paper_like()}))
+    ok = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path)], capture_output=True,
+                        text=True, timeout=60)
+    assert ok.returncode == 0 and ok.stdout.count('PASS') == 5, ok.stdout + ok.stderr
+    (tmp_path / 'sweep.json').write_text(json.dumps({'rows': paper_like()[:3]}))
+    bad = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'sweep.json')],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 1 and 'MISSING terrain fog rises' in bad.stdout, bad.stdout

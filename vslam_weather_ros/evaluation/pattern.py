@@ -1,0 +1,97 @@
+"""Does a sweep show the paper's Table-3 pattern?  The checks of issue 9, on ``sweep.json`` rows.
+
+What counts is the pattern, not another engine's metres: how much each weather hurts relative to
+clear weather in the same world, which runs stay tracked and which are lost.  Each check is
+``pass``, ``fail`` or ``missing`` (a sequence it needs is not in the sweep); terrain rain and
+leaves are only reported beside the paper's ratios.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+#: Thresholds (documented in docs/evaluation.md): urban worst case is the paper's 2.2x (fog 100)
+#: with some margin; "far harder" terrain is set at 5x (paper 12x); terrain fog from 50 % on at
+#: 3x (paper 3.7-6.7x); tracked = coverage >= 0.95 and no new map.
+URBAN_MAX_RATIO = 2.5
+TERRAIN_MIN_RATIO = 5.0
+TERRAIN_FOG_MIN_RATIO = 3.0
+TRACKED_COVERAGE = 0.95
+#: Paper ratios to terrain_default reported (not checked) for these.
+REPORTED = {'terrain_rain': 13.03 / 20.93, 'terrain_leaves': 49.37 / 20.93}
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    verdict: str  # 'pass' | 'fail' | 'missing' | 'info'
+    detail: str
+
+    def line(self) -> str:
+        return f'{self.verdict.upper():7s} {self.name}: {self.detail}'
+
+
+def _tracked(row: Mapping[str, Any]) -> bool:
+    return (row.get('paper_metric_m') is not None and row.get('coverage', 0.0) >= TRACKED_COVERAGE
+            and not row.get('new_maps') and not row.get('crash'))
+
+
+def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
+    """All checks, in the issue's order."""
+    by_id = {r['sequence_id']: r for r in rows}
+    err = {k: r.get('paper_metric_m') for k, r in by_id.items()}
+    out: list[Check] = []
+
+    def need(name: str, ids: Sequence[str]) -> bool:
+        missing = [i for i in ids if i not in by_id]
+        if missing:
+            out.append(Check(name, 'missing', f'no row for {", ".join(missing)}'))
+        return not missing
+
+    urban = sorted(k for k in by_id if k.startswith('urban_'))
+    if need('urban tracked, <= 2.5x urban_default', ['urban_default']) and urban:
+        base = err['urban_default']
+        bad = [f'{k} ({_fmt(err[k])} m, coverage {by_id[k].get("coverage", 0):.2f}, '
+               f'new maps {by_id[k].get("new_maps") or 0})' for k in urban
+               if not _tracked(by_id[k]) or base is None or err[k] > URBAN_MAX_RATIO * base]
+        out.append(Check('urban tracked, <= 2.5x urban_default', 'fail' if bad else 'pass',
+                         f'{len(urban) - len(bad)}/{len(urban)} ok' +
+                         (f'; not: {"; ".join(bad)}' if bad else '')))
+    if need('terrain far harder than urban', ['urban_default', 'terrain_default']):
+        u, t = err['urban_default'], err['terrain_default']
+        ok = u is not None and t is not None and t >= TERRAIN_MIN_RATIO * u
+        out.append(Check('terrain far harder than urban', 'pass' if ok else 'fail',
+                         f'terrain {_fmt(t)} m vs urban {_fmt(u)} m (need >= '
+                         f'{TERRAIN_MIN_RATIO:g}x; paper 12.2x)'))
+    fog = [f'terrain_fog_{lv}' for lv in (25, 50, 75, 100)]
+    if need('terrain fog rises, >= 3x from fog 50', ['terrain_default', *fog]):
+        t = err['terrain_default']
+        vals = [err[k] for k in fog]
+        rising = all(a is not None and b is not None and b >= a for a, b in zip(vals, vals[1:]))
+        strong = t is not None and all(v is not None and v >= TERRAIN_FOG_MIN_RATIO * t
+                                       for v in vals[1:])
+        out.append(Check('terrain fog rises, >= 3x from fog 50',
+                         'pass' if rising and strong else 'fail',
+                         ' / '.join(_fmt(v) for v in vals) + f' m vs default {_fmt(t)} m'))
+    dust = [f'terrain_dust_{lv}' for lv in (25, 50, 75, 100)]
+    if need('terrain dust 25/50 tracked, 75/100 lost', dust):
+        states = ['tracked' if _tracked(by_id[k]) else 'lost' for k in dust]
+        ok = states == ['tracked', 'tracked', 'lost', 'lost']
+        out.append(Check('terrain dust 25/50 tracked, 75/100 lost', 'pass' if ok else 'fail',
+                         ', '.join(f'{k[8:]} {s}' for k, s in zip(dust, states))))
+    if need('terrain_snow worse than terrain_default', ['terrain_default', 'terrain_snow']):
+        t, s = err['terrain_default'], err['terrain_snow']
+        ok = s is None or (t is not None and s > t)  # lost counts as worse
+        out.append(Check('terrain_snow worse than terrain_default', 'pass' if ok else 'fail',
+                         f'{_fmt(s)} m vs {_fmt(t)} m (paper 17x)'))
+    for k, paper in REPORTED.items():
+        if k in by_id and 'terrain_default' in by_id:
+            t = err['terrain_default']
+            ratio = err[k] / t if err[k] is not None and t else None
+            out.append(Check(f'{k} ratio', 'info', f'{_fmt(ratio)}x (paper {paper:.2f}x)'))
+    return out
+
+
+def _fmt(value: float | None) -> str:
+    return 'lost' if value is None else f'{value:.2f}'

@@ -86,7 +86,12 @@ def test_small_vocabulary_file_format(small_vocabulary: Path) -> None:
     assert leaf.sum() == info.words
 
 
-def test_training_is_deterministic_and_rejects_a_trailing_newline(tmp_path: Path) -> None:
+def test_training_is_deterministic_end_to_end(small_vocabulary: Path, tmp_path: Path) -> None:
+    again = voc.train(SMALL, tmp_path / 'again.txt').path  # renders, ORB, clustering, weights
+    assert again.read_bytes() == small_vocabulary.read_bytes()
+
+
+def test_tree_is_deterministic_and_a_trailing_newline_is_rejected(tmp_path: Path) -> None:
     desc = np.random.default_rng(0).integers(0, 256, (3000, 32), dtype=np.uint8)
     one = voc.build_tree(desc, 6, 3, seed=4)
     two = voc.build_tree(desc, 6, 3, seed=4)

@@ -224,22 +224,27 @@ def test_a_crash_in_the_child_is_a_tracking_failure(small_vocabulary: Path,
     assert traj is not None and 8 <= len(traj) <= 11
 
 
-@needs_orbslam3
-def test_sweep_reports_a_hang_as_a_row(small_vocabulary: Path, sequence: Path,
-                                       tmp_path: Path, ros_env: dict[str, str]) -> None:
+def _sweep_orbslam3(vocabulary: Path, sequence: Path, tmp_path: Path, env: dict[str, str],
+                    *extra: str) -> tuple[Path, dict]:
+    """``sweep --slam orbslam3`` over the test sequence; returns (report folder, its row)."""
     data = tmp_path / 'data'
     data.mkdir()
     (data / 'urban_default').symlink_to(sequence)
     out = tmp_path / 'sweep'
     res = subprocess.run([str(installed_executable('sweep')), '--seqs', 'urban_default',
-                          '--slam', 'orbslam3', '--vocabulary', str(small_vocabulary),
-                          '--data-root', str(data), '--max-frames', '20', '--out', str(out),
-                          '--frame-timeout', '0.001', '--no-progress', '--width',
-                          str(SIZE[0]), '--height', str(SIZE[1])],
-                         capture_output=True, text=True, env=ros_env, timeout=300)
+                          '--slam', 'orbslam3', '--vocabulary', str(vocabulary), '--data-root',
+                          str(data), '--out', str(out), '--no-progress', '--width',
+                          str(SIZE[0]), '--height', str(SIZE[1]), *extra],
+                         capture_output=True, text=True, env=env, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
-    summary = json.loads((out / 'sweep.json').read_text())
-    row = summary['rows'][0]
+    return out, json.loads((out / 'sweep.json').read_text())['rows'][0]
+
+
+@needs_orbslam3
+def test_sweep_reports_a_hang_as_a_row(small_vocabulary: Path, sequence: Path,
+                                       tmp_path: Path, ros_env: dict[str, str]) -> None:
+    out, row = _sweep_orbslam3(small_vocabulary, sequence, tmp_path, ros_env,
+                               '--max-frames', '20', '--frame-timeout', '0.001')
     assert row['status'] == 'lost' and 'hang at frame 0' in row['crash'], row
     assert 'hang at frame 0' in (out / 'sweep.md').read_text()
 
@@ -247,18 +252,8 @@ def test_sweep_reports_a_hang_as_a_row(small_vocabulary: Path, sequence: Path,
 @needs_orbslam3
 def test_sweep_scores_the_median_of_runs(small_vocabulary: Path, sequence: Path,
                                          tmp_path: Path, ros_env: dict[str, str]) -> None:
-    data = tmp_path / 'data'
-    data.mkdir()
-    (data / 'urban_default').symlink_to(sequence)
-    out = tmp_path / 'sweep'
-    res = subprocess.run([str(installed_executable('sweep')), '--seqs', 'urban_default',
-                          '--slam', 'orbslam3', '--vocabulary', str(small_vocabulary),
-                          '--data-root', str(data), '--max-frames', '30', '--out', str(out),
-                          '--runs', '3', '--no-progress', '--width', str(SIZE[0]),
-                          '--height', str(SIZE[1])],
-                         capture_output=True, text=True, env=ros_env, timeout=300)
-    assert res.returncode == 0, res.stderr[-2000:]
-    row = json.loads((out / 'sweep.json').read_text())['rows'][0]
+    out, row = _sweep_orbslam3(small_vocabulary, sequence, tmp_path, ros_env,
+                               '--max-frames', '30', '--runs', '3')
     runs = [json.loads((out / 'urban_default' / f'run{k}' / 'orbslam3.json').read_text())
             for k in range(3)]
     assert all(r['frames'] == 30 and r['crash'] == '' for r in runs)

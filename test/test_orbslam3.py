@@ -289,6 +289,7 @@ def test_node_publishes_odometry_over_dds(small_vocabulary: Path, sequence: Path
     listener = rclpy.create_node('orbslam3_test_listener')
     got: list[Odometry] = []
     listener.create_subscription(Odometry, '/orbslam3/odom', got.append, qos.odometry_qos())
+    player = None
     node = subprocess.Popen([str(installed_executable('orbslam3')), '--vocabulary',
                              str(small_vocabulary)], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=ros_env)
@@ -309,6 +310,9 @@ def test_node_publishes_odometry_over_dds(small_vocabulary: Path, sequence: Path
             rclpy.spin_once(listener, timeout_sec=0.1)
         assert player.returncode == 0, player.communicate()[0]
     finally:
+        if player is not None and player.poll() is None:
+            player.kill()
+            player.communicate(timeout=10)
         node.send_signal(signal.SIGINT)
         try:
             log, _ = node.communicate(timeout=30)

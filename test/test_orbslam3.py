@@ -220,6 +220,7 @@ def test_a_crash_in_the_child_is_a_tracking_failure(small_vocabulary: Path,
     assert run.failure.frame == 11 and run.states[-1] == 'CRASHED' and run.frames == 12
     stats = run.stats()
     assert stats['crash_frame'] == 11 and 'crash (SIGSEGV) at frame 11' in stats['crash']
+    assert stats['untracked'] == 30 - run.tracked >= 19  # the frames never fed count too
     traj = run.trajectory(rig)  # the per-frame poses up to the crash are kept
     assert traj is not None and 8 <= len(traj) <= 11
 

@@ -198,7 +198,7 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
         crash = f'{stats["crashes"]} of {len(stats["runs"])} runs crashed'
     parts = [f'{stats["lost"]} frames lost'] if stats.get('lost') else []
     if stats.get('never_initialised'):
-        parts.append('never initialised')
+        parts.append(f'never initialised ({stats.get("frames", 0)} frames)')
     if stats.get('new_maps'):
         parts.append(f'{stats["new_maps"]} new maps')
     if stats.get('loops'):
@@ -209,7 +209,7 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
                      f'{stats["median_run"]}), {stats["crashes"]} crashed')
     if stats.get('online_paper_metric_m') is not None:
         parts.append(f'online (as tracked) {stats["online_paper_metric_m"]:.2f} m')
-    fields = {'slam_lost_frames': stats.get('lost', 0), 'new_maps': stats.get('new_maps', 0),
+    fields = {'slam_lost_frames': stats.get('untracked', 0), 'new_maps': stats.get('new_maps', 0),
               'loops': stats.get('loops', 0), 'crash': crash,
               'ms_per_frame': stats.get('ms_per_frame')}
     return '; '.join(parts), fields

@@ -58,8 +58,9 @@ class SweepRow:
     matched: int = 0
     path_m: float = 0.0
     note: str = ''
-    #: What the SLAM itself reported, where it does (ORB-SLAM3): frames it did not track after
-    #: starting, maps it started anew, loop/merge detections, how it died, its time per frame.
+    #: What the SLAM itself reported, where it does (ORB-SLAM3): frames it did not track (not
+    #: initialised yet, lost, after a crash), maps it started anew, loop/merge detections, how
+    #: it died, its time per frame.
     slam_lost_frames: int | None = None
     new_maps: int | None = None
     loops: int | None = None

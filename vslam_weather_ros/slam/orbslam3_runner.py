@@ -308,6 +308,7 @@ class Orbslam3Run:
         state_counts = Counter(self.states)
         return {
             'frames': self.frames, 'tracked': self.tracked, 'lost': self.lost,
+            'untracked': len(self.stamps_ns) - self.tracked,  # incl. frames never fed
             'never_initialised': self.tracked == 0,
             'states': dict(state_counts), 'ms_per_frame': self.ms_per_frame,
             'crash': str(self.failure) if self.failure else '',

@@ -143,12 +143,13 @@ class Orbslam3Process:
     def pid(self) -> int:
         return self.proc.pid
 
-    def _failure(self, frame: int | None, timed_out: bool) -> ChildFailure:
+    def _failure(self, frame: int | None, timed_out: bool,
+                 waited_s: float | None = None) -> ChildFailure:
         if timed_out and self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
-            return ChildFailure('hang', frame, f'no answer in {self.frame_timeout_s:g} s '
-                                f'(killed); log: {_log_tail(self.log_path)}')
+            return ChildFailure('hang', frame, f'no answer in {waited_s:g} s (killed); log: '
+                                f'{_log_tail(self.log_path)}')
         try:
             code = self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
@@ -161,12 +162,16 @@ class Orbslam3Process:
         try:
             ready = self._conn.poll(timeout_s)
             if not ready:
-                raise self._failure(frame, timed_out=True)
+                raise self._failure(frame, timed_out=True, waited_s=timeout_s)
             msg = self._conn.recv()
         except (EOFError, OSError, ConnectionError):
             raise self._failure(frame, timed_out=False) from None
         if msg[0] == 'error':
-            self.proc.wait(timeout=30)
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
             raise ChildFailure('error', frame, str(msg[1]))
         if msg[0] != kind:
             raise ChildFailure('protocol error', frame, f'expected {kind}, got {msg[0]}')
@@ -356,7 +361,11 @@ Observer = Callable[[Orbslam3Process, FrameReply], None]
 def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | None = None,
                  log_path: Path | str | None = None, frame_timeout_s: float = 60.0,
                  observer: Observer | None = None) -> tuple[Orbslam3Run, StereoRig]:
-    """ORB-SLAM3 over a native sequence folder; never raises for ORB-SLAM3's own failures."""
+    """ORB-SLAM3 over a native sequence folder; its crashes and hangs are in the result.
+
+    Raises:
+        ChildFailure: only when ORB-SLAM3 does not start at all (e.g. an unusable vocabulary).
+    """
     from vslam_weather_ros.formats.native import open_sequence
 
     seq = open_sequence(Path(path))
@@ -384,6 +393,8 @@ def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | 
         run.final_T_cw = {i: T for i, (_, T) in zip(idx, points) if i is not None and
                           T is not None}
     except ChildFailure as failure:
+        if failure.frame is None and not run.states:
+            raise  # ORB-SLAM3 never started (bad vocabulary or settings): not a tracking result
         run.failure = failure
         if failure.frame is not None and len(run.states) == failure.frame:
             run.states.append('CRASHED')

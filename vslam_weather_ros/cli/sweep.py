@@ -142,11 +142,17 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
     ``estimate_online.txt`` with their paper metric in ``orbslam3.json``: a large final error
     with a small online one is a (false) loop closure, not drift.
     """
-    from vslam_weather_ros.slam.orbslam3_runner import run_sequence
+    from vslam_weather_ros.slam.orbslam3_runner import ChildFailure, run_sequence
 
-    run, rig = run_sequence(path, vocabulary, max_frames=options.max_frames,
-                            log_path=work_dir / 'orbslam3.log',
-                            frame_timeout_s=options.frame_timeout_s)
+    try:
+        run, rig = run_sequence(path, vocabulary, max_frames=options.max_frames,
+                                log_path=work_dir / 'orbslam3.log',
+                                frame_timeout_s=options.frame_timeout_s)
+    except ChildFailure as failure:  # did not even start: still a row, never a lost sweep
+        stats = {'frames': 0, 'tracked': 0, 'untracked': options.max_frames or 0,
+                 'crash': f'{failure} (at start-up)', 'crash_frame': None}
+        atomic_write_text(work_dir / 'orbslam3.json', json.dumps(stats, indent=2) + '\n')
+        return None, stats
     stats = run.stats()
     online = run.trajectory(rig, online=True)
     if online is not None:

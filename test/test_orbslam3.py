@@ -254,13 +254,15 @@ def test_sweep_reports_a_hang_as_a_row(small_vocabulary: Path, sequence: Path,
 def test_sweep_scores_the_median_of_runs(small_vocabulary: Path, sequence: Path,
                                          tmp_path: Path, ros_env: dict[str, str]) -> None:
     out, row = _sweep_orbslam3(small_vocabulary, sequence, tmp_path, ros_env,
-                               '--max-frames', '30', '--runs', '3')
+                               '--max-frames', '30', '--runs', '3', '--baseline')
     runs = [json.loads((out / 'urban_default' / f'run{k}' / 'orbslam3.json').read_text())
             for k in range(3)]
     assert all(r['frames'] == 30 and r['crash'] == '' for r in runs)
     assert 'median of 3 runs' in row['note'] and row['crash'] == '', row
     assert row['status'] == 'ok' and row['paper_metric_m'] < 0.1, row
     assert row['ms_per_frame'] > 0 and row['loops'] == 0
+    assert 0 < row['baseline_vo_m'] < 0.5  # the baseline VO beside it, same 30 frames
+    assert '| baseline VO (m) |' in (out / 'sweep.md').read_text()
 
 
 # --------------------------------------------------------------------------- the node

@@ -70,6 +70,7 @@ class SweepOptions:
     vocabulary: str | None = None
     frame_timeout_s: float = 60.0
     runs: int = 1
+    baseline: bool = False
 
 
 # --------------------------------------------------------------------------- sequences
@@ -164,6 +165,17 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
             pass
     atomic_write_text(work_dir / 'orbslam3.json', json.dumps(json_safe(stats), indent=2) + '\n')
     return run.trajectory(rig), stats
+
+
+def baseline_error(path: Path, gt: Trajectory, options: SweepOptions) -> float | None:
+    """The baseline VO's paper metric on the same frames (``--baseline``), None if lost."""
+    est, _ = run_builtin(path, options)
+    if est is None:
+        return None
+    try:
+        return evaluate(gt, est, EvaluationConfig()).paper_error_m
+    except EvaluationError:
+        return None
 
 
 def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: SweepOptions,
@@ -384,6 +396,8 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                 else 30.0
             est, stats = run_external(path, seq_dir, options, rate_hz)
             note = stats.get('note', '')
+        if options.baseline and options.slam != 'builtin':
+            extra['baseline_vo_m'] = baseline_error(path, gt, options)
         rows.append(replace(_row(spec, gt, est, seq_dir,
                                  '; '.join(n for n in (short, note) if n)), **extra))
         if options.progress:
@@ -405,7 +419,8 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                          'paper_metric_m': r.paper_metric_m, 'coverage': r.coverage,
                          'path_m': r.path_m, 'slam_lost_frames': r.slam_lost_frames,
                          'new_maps': r.new_maps, 'loops': r.loops, 'crash': r.crash,
-                         'ms_per_frame': r.ms_per_frame, 'note': r.note} for r in rows]}
+                         'ms_per_frame': r.ms_per_frame, 'baseline_vo_m': r.baseline_vo_m,
+                         'note': r.note} for r in rows]}
     atomic_write_text(files['json'], json.dumps(json_safe(summary), indent=2, allow_nan=False)
                       + '\n')
     return SweepResult(tuple(rows), files)
@@ -430,6 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--runs', type=int, default=1, metavar='N',
                    help='--slam orbslam3: runs per sequence, the row is the median one '
                    '(ORB-SLAM3 is not deterministic; the issue asks for 3)')
+    p.add_argument('--baseline', action='store_true',
+                   help='also run the baseline VO on each sequence and report its error '
+                   "beside the SLAM's")
     p.add_argument('--slam-topic', default='/vo/odom', help='pose topic of the SLAM command')
     p.add_argument('--slam-type', default='nav_msgs/msg/Odometry',
                    choices=('nav_msgs/msg/Odometry', 'geometry_msgs/msg/PoseStamped'),
@@ -468,7 +486,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             data_root=args.data_root, width=args.width, height=args.height, seed=args.seed,
             rate=args.rate, vo_params=args.vo_params, overwrite=args.overwrite,
             progress=not args.no_progress, vocabulary=args.vocabulary,
-            frame_timeout_s=args.frame_timeout, runs=args.runs)
+            frame_timeout_s=args.frame_timeout, runs=args.runs, baseline=args.baseline)
         result = run_sweep(options)
     except VslamWeatherError as err:
         print_error(PROG, err)

@@ -41,7 +41,7 @@ CSV_FIELDS = ('sequence_id', 'world', 'family', 'level', 'status', 'paper_metric
               'final_error_m', 'drift_m_per_100m', 'ate_rmse_m', 'coverage', 'frames',
               'matched', 'lost_frames', 'path_m', 'paper_orbslam3_m', 'ratio_to_default',
               'paper_ratio_to_default', 'slam_lost_frames', 'new_maps', 'loops', 'crash',
-              'ms_per_frame', 'note')
+              'ms_per_frame', 'baseline_vo_m', 'note')
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,9 @@ class SweepRow:
     loops: int | None = None
     crash: str = ''
     ms_per_frame: float | None = None
+    #: ``sweep --baseline``: the baseline VO's paper metric on the same frames (None: lost or
+    #: not run).
+    baseline_vo_m: float | None = None
 
     @property
     def spec(self):  # noqa: ANN201 - catalog.SequenceSpec
@@ -107,9 +110,11 @@ def tracking_table(rows: Sequence[SweepRow]) -> list[str]:
 
     def f(v: float | None, fmt: str = '.2f') -> str:
         return '' if v is None else format(v, fmt)
+    baseline = any(r.baseline_vo_m is not None for r in rows)
     lines = ['| sequence | error (m) | x default | paper (m) | paper x default | coverage | '
-             'lost frames | new maps | loops | crash | ms/frame |',
-             '|---|---|---|---|---|---|---|---|---|---|---|']
+             'lost frames | new maps | loops | crash | ms/frame |'
+             + (' baseline VO (m) |' if baseline else ''),
+             '|---|---|---|---|---|---|---|---|---|---|---|' + ('---|' if baseline else '')]
     for r in _sorted(rows):
         ref = PAPER_TABLE3.get(r.spec.id, math.nan)
         paper = 'lost' if ref is None else '-' if math.isnan(ref) else f'{ref:.2f}'
@@ -119,7 +124,8 @@ def tracking_table(rows: Sequence[SweepRow]) -> list[str]:
                      f'{paper} | {f(theirs)} | {100 * r.coverage:.1f} % | {lost} | '
                      f'{"" if r.new_maps is None else r.new_maps} | '
                      f'{"" if r.loops is None else r.loops} | {r.crash} | '
-                     f'{f(r.ms_per_frame, ".1f")} |')
+                     f'{f(r.ms_per_frame, ".1f")} |'
+                     + (f' {f(r.baseline_vo_m)} |' if baseline else ''))
     return lines
 
 
@@ -199,7 +205,8 @@ def write_csv(path: Path, rows: Sequence[SweepRow]) -> Path:
                 'slam_lost_frames': '' if r.slam_lost_frames is None else r.slam_lost_frames,
                 'new_maps': '' if r.new_maps is None else r.new_maps,
                 'loops': '' if r.loops is None else r.loops, 'crash': r.crash,
-                'ms_per_frame': _opt(r.ms_per_frame), 'note': r.note})
+                'ms_per_frame': _opt(r.ms_per_frame), 'baseline_vo_m': _opt(r.baseline_vo_m),
+                'note': r.note})
     tmp.replace(path)
     return path
 

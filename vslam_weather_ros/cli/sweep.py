@@ -11,12 +11,18 @@ the sequence to it over DDS with the ``player``, records its pose topic (``--sla
 Odometry or PoseStamped) with the ``recorder`` and scores the bag: any ROS 2 stereo SLAM that
 reads ``/stereo/{left,right}/{image_raw,camera_info}`` plugs in this way (use ``--ros-args -r``
 in CMD to remap its own topic names).
+
+``--slam orbslam3`` runs the real ORB-SLAM3 (stereo; optional, GPL-3: ``./scripts/setup
+--with-orbslam3``) offline over the frames, in a child process so that a crash or a hang is a
+row (``crash`` column, with the frame) and never a lost sweep; the rows also carry ORB-SLAM3's
+lost frames, new maps and ms/frame.  Its vocabulary is ``--vocabulary FILE`` or ours, built
+once and cached (``vocabulary``).
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import json
 import os
 from pathlib import Path
@@ -61,6 +67,10 @@ class SweepOptions:
     discovery_timeout_s: float = 30.0
     overwrite: bool = False
     progress: bool = True
+    vocabulary: str | None = None
+    frame_timeout_s: float = 60.0
+    runs: int = 1
+    baseline: bool = False
 
 
 # --------------------------------------------------------------------------- sequences
@@ -123,6 +133,104 @@ def run_builtin(path: Path, options: SweepOptions) -> tuple[Trajectory | None, d
     run = run_sequence(str(path), config, max_frames=options.max_frames)
     traj = run.trajectory()
     return (traj if len(traj) else None), run.stats
+
+
+def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
+                 options: SweepOptions) -> tuple[Trajectory | None, dict]:
+    """ORB-SLAM3 offline in a child process; its crash is in the stats, never raised.
+
+    Beside the final trajectory (scored in the row) the per-frame poses as tracked go to
+    ``estimate_online.txt`` with their paper metric in ``orbslam3.json``: a large final error
+    with a small online one is a (false) loop closure, not drift.
+    """
+    from vslam_weather_ros.slam.orbslam3_runner import ChildFailure, run_sequence
+
+    try:
+        run, rig = run_sequence(path, vocabulary, max_frames=options.max_frames,
+                                log_path=work_dir / 'orbslam3.log',
+                                frame_timeout_s=options.frame_timeout_s)
+    except ChildFailure as failure:  # did not even start: still a row, never a lost sweep
+        stats = {'frames': 0, 'tracked': 0, 'untracked': options.max_frames or 0,
+                 'crash': f'{failure} (at start-up)', 'crash_frame': None}
+        atomic_write_text(work_dir / 'orbslam3.json', json.dumps(stats, indent=2) + '\n')
+        return None, stats
+    stats = run.stats()
+    online = run.trajectory(rig, online=True)
+    if online is not None:
+        write_tum(work_dir / 'estimate_online.txt', online)
+        try:
+            stats['online_paper_metric_m'] = evaluate(
+                ground_truth(path, options.max_frames), online, EvaluationConfig()).paper_error_m
+        except EvaluationError:
+            pass
+    atomic_write_text(work_dir / 'orbslam3.json', json.dumps(json_safe(stats), indent=2) + '\n')
+    return run.trajectory(rig), stats
+
+
+def baseline_error(path: Path, gt: Trajectory, options: SweepOptions) -> float | None:
+    """The baseline VO's paper metric on the same frames (``--baseline``), None if lost."""
+    est, _ = run_builtin(path, options)
+    if est is None:
+        return None
+    try:
+        return evaluate(gt, est, EvaluationConfig()).paper_error_m
+    except EvaluationError:
+        return None
+
+
+def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: SweepOptions,
+                        gt: Trajectory) -> tuple[Trajectory | None, dict]:
+    """``options.runs`` ORB-SLAM3 runs (it is not deterministic: threads); the median one.
+
+    Each run has its own folder ``run<k>/`` when there are several; the row is the run with the
+    median paper metric (unscorable runs count as infinitely bad), its stats gain ``runs`` (every
+    run's metric, None = lost) and ``crashes`` (how many runs died).
+    """
+    if options.runs == 1:
+        return run_orbslam3(path, seq_dir, vocabulary, options)
+    outcomes = []
+    for k in range(options.runs):
+        work = seq_dir / f'run{k}'
+        work.mkdir(parents=True, exist_ok=True)
+        est, stats = run_orbslam3(path, work, vocabulary, options)
+        try:
+            metric = evaluate(gt, est, EvaluationConfig()).paper_error_m if est else None
+        except EvaluationError:
+            metric = None
+        outcomes.append((metric, est, stats))
+
+    def badness(i: int) -> tuple[bool, float]:
+        return outcomes[i][0] is None, outcomes[i][0] or 0.0
+    order = sorted(range(len(outcomes)), key=badness)
+    metric, est, stats = outcomes[order[(len(order) - 1) // 2]]
+    stats = dict(stats, runs=[o[0] for o in outcomes],
+                 crashes=sum(bool(o[2].get('crash')) for o in outcomes),
+                 median_run=order[(len(order) - 1) // 2])
+    return est, stats
+
+
+def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
+    """(note, SweepRow fields) from :meth:`Orbslam3Run.stats`."""
+    crash = stats.get('crash', '')
+    if stats.get('crashes') and not crash:
+        crash = f'{stats["crashes"]} of {len(stats["runs"])} runs crashed'
+    parts = [f'{stats["lost"]} frames lost'] if stats.get('lost') else []
+    if stats.get('never_initialised'):
+        parts.append(f'never initialised ({stats.get("frames", 0)} frames)')
+    if stats.get('new_maps'):
+        parts.append(f'{stats["new_maps"]} new maps')
+    if stats.get('loops'):
+        parts.append(f'{stats["loops"]} loop/merge detections')
+    if stats.get('runs'):
+        runs = ' / '.join('lost' if m is None else f'{m:.2f}' for m in stats['runs'])
+        parts.append(f'median of {len(stats["runs"])} runs ({runs} m; row = run '
+                     f'{stats["median_run"]}), {stats["crashes"]} crashed')
+    if stats.get('online_paper_metric_m') is not None:
+        parts.append(f'online (as tracked) {stats["online_paper_metric_m"]:.2f} m')
+    fields = {'slam_lost_frames': stats.get('untracked', 0), 'new_maps': stats.get('new_maps', 0),
+              'loops': stats.get('loops', 0), 'crash': crash,
+              'ms_per_frame': stats.get('ms_per_frame')}
+    return '; '.join(parts), fields
 
 
 def _executable(name: str) -> str:
@@ -254,6 +362,16 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                               f'{err.strerror or err}') from err
     from tqdm import tqdm
 
+    vocabulary = None
+    if options.slam == 'orbslam3':
+        from vslam_weather_ros.slam.orbslam3_runner import orbslam3_available
+        from vslam_weather_ros.slam.vocabulary import resolve_vocabulary
+
+        why = orbslam3_available()
+        if why:
+            raise ParameterError(f'--slam orbslam3: {why}')
+        vocabulary = resolve_vocabulary(
+            options.vocabulary, progress=lambda m: print(f'{PROG}: {m}', file=sys.stderr))
     rows: list[SweepRow] = []
     bar = tqdm(options.specs, desc='sweep', unit='seq', disable=not options.progress)
     for spec in bar:
@@ -263,9 +381,14 @@ def run_sweep(options: SweepOptions) -> SweepResult:
         short = '; '.join(reuse_notes(path, len(gt), options))
         seq_dir = out / spec.id
         seq_dir.mkdir(parents=True, exist_ok=True)
+        extra: dict = {}
         if options.slam == 'builtin':
             est, stats = run_builtin(path, options)
             note = f'{stats.get("lost", 0)} frames lost' if stats.get('lost') else ''
+        elif options.slam == 'orbslam3':
+            assert vocabulary is not None
+            est, stats = run_orbslam3_median(path, seq_dir, vocabulary, options, gt)
+            note, extra = _orbslam3_row_fields(stats)
         else:
             from vslam_weather_ros.formats.native import open_sequence
 
@@ -273,12 +396,16 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                 else 30.0
             est, stats = run_external(path, seq_dir, options, rate_hz)
             note = stats.get('note', '')
-        rows.append(_row(spec, gt, est, seq_dir, '; '.join(n for n in (short, note) if n)))
+        if options.baseline and options.slam != 'builtin':
+            extra['baseline_vo_m'] = baseline_error(path, gt, options)
+        rows.append(replace(_row(spec, gt, est, seq_dir,
+                                 '; '.join(n for n in (short, note) if n)), **extra))
         if options.progress:
             r = rows[-1]
             tqdm.write(f'{spec.id}: {r.cell()} m (coverage {100 * r.coverage:.0f} %, '
                        f'{r.path_m:.1f} m)')
-    slam_name = 'baseline stereo VO' if options.slam == 'builtin' else options.slam
+    slam_name = {'builtin': 'baseline stereo VO', 'orbslam3': 'ORB-SLAM3 stereo'}.get(
+        options.slam, options.slam)
     title = (f'Weather sweep, {slam_name}'
              + (f', first {options.max_frames} frames' if options.max_frames else ''))
     files = {
@@ -290,7 +417,10 @@ def run_sweep(options: SweepOptions) -> SweepResult:
     summary = {'title': title, 'slam': options.slam, 'max_frames': options.max_frames,
                'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
                          'paper_metric_m': r.paper_metric_m, 'coverage': r.coverage,
-                         'path_m': r.path_m, 'note': r.note} for r in rows]}
+                         'path_m': r.path_m, 'slam_lost_frames': r.slam_lost_frames,
+                         'new_maps': r.new_maps, 'loops': r.loops, 'crash': r.crash,
+                         'ms_per_frame': r.ms_per_frame, 'baseline_vo_m': r.baseline_vo_m,
+                         'note': r.note} for r in rows]}
     atomic_write_text(files['json'], json.dumps(json_safe(summary), indent=2, allow_nan=False)
                       + '\n')
     return SweepResult(tuple(rows), files)
@@ -304,9 +434,20 @@ def build_parser() -> argparse.ArgumentParser:
         'Table-3-shaped report (Markdown, CSV, bar chart).')
     p.add_argument('--seqs', required=True, metavar='ID[,ID...]',
                    help='comma-separated catalog ids, or all / urban / terrain')
-    p.add_argument('--slam', default='builtin', metavar='builtin|CMD',
-                   help='builtin = baseline VO offline; else a command that starts a ROS 2 '
+    p.add_argument('--slam', default='builtin', metavar='builtin|orbslam3|CMD',
+                   help='builtin = baseline VO offline; orbslam3 = ORB-SLAM3 offline in a '
+                   'child process (optional, GPL-3); else a command that starts a ROS 2 '
                    'SLAM node (played to over DDS)')
+    p.add_argument('--vocabulary', default=None, metavar='FILE',
+                   help='ORB-SLAM3 vocabulary (ORBvoc.txt); default: ours, built and cached')
+    p.add_argument('--frame-timeout', type=float, default=60.0, metavar='S',
+                   help='--slam orbslam3: a frame unanswered this long is a hang')
+    p.add_argument('--runs', type=int, default=1, metavar='N',
+                   help='--slam orbslam3: runs per sequence, the row is the median one '
+                   '(ORB-SLAM3 is not deterministic; the issue asks for 3)')
+    p.add_argument('--baseline', action='store_true',
+                   help='also run the baseline VO on each sequence and report its error '
+                   "beside the SLAM's")
     p.add_argument('--slam-topic', default='/vo/odom', help='pose topic of the SLAM command')
     p.add_argument('--slam-type', default='nav_msgs/msg/Odometry',
                    choices=('nav_msgs/msg/Odometry', 'geometry_msgs/msg/PoseStamped'),
@@ -332,6 +473,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(cli_argv(argv))
     if args.max_frames is not None and args.max_frames < 3:
         parser.error(f'--max-frames {args.max_frames}: need at least 3 frames to score')
+    if args.runs < 1:
+        parser.error(f'--runs {args.runs}: must be >= 1')
     if args.rate <= 0:
         parser.error(f'--rate {args.rate}: must be > 0 for a SLAM command')
     if args.slam.strip() == '':
@@ -342,7 +485,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             slam_topic=args.slam_topic, slam_type=args.slam_type, max_frames=args.max_frames,
             data_root=args.data_root, width=args.width, height=args.height, seed=args.seed,
             rate=args.rate, vo_params=args.vo_params, overwrite=args.overwrite,
-            progress=not args.no_progress)
+            progress=not args.no_progress, vocabulary=args.vocabulary,
+            frame_timeout_s=args.frame_timeout, runs=args.runs, baseline=args.baseline)
         result = run_sweep(options)
     except VslamWeatherError as err:
         print_error(PROG, err)

@@ -30,7 +30,7 @@ from pathlib import Path
 import signal
 import threading
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from vslam_weather_ros import __version__
 from vslam_weather_ros.camera import StereoRig
@@ -254,19 +254,55 @@ def shard_specs(specs: Sequence[SequenceSpec], shard: tuple[int, int] | None
     return [spec for i, spec in enumerate(specs) if i % n == k]
 
 
+#: The signals that stop a run: Ctrl-C (the whole process group) and SIGTERM (SLURM, Kubernetes,
+#: ``kill``; the parent passes it on to its pool workers).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+_interrupted = False
+
+
 def _raise_interrupt(signum: int, frame: object) -> None:
+    # Once: the clean-up that follows (removing the temp folder, stopping the pool) must not
+    # be cut short by the next signal, e.g. the group's Ctrl-C followed by the parent's
+    # SIGTERM to its workers, or the pool's own terminate() of a broken pool.  Later signals
+    # return here instead of switching to SIG_IGN: a signal already pending when the
+    # disposition changes makes CPython raise "OSError: Signal 15 ignored due to race
+    # condition" wherever the main thread happens to be.
+    global _interrupted
+    if _interrupted:
+        return
+    _interrupted = True
     raise KeyboardInterrupt
 
 
-def sigterm_as_interrupt() -> object:
-    """Make SIGTERM unwind like Ctrl-C; returns the handler to restore (None off the main thread).
+def sigterm_as_interrupt() -> dict[int, Any]:
+    """Make SIGTERM unwind like Ctrl-C, once; returns the handlers to restore ({} off main).
 
     A SLURM/Kubernetes cancel or a plain ``kill`` then removes the writer's temp folder
     instead of leaving it behind; pool workers install it too (see :func:`generate_many`).
+    The first SIGINT or SIGTERM raises KeyboardInterrupt and later ones are absorbed, so a
+    second one cannot interrupt the clean-up half-way (a half-removed temp folder).
     """
+    global _interrupted
     if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, _raise_interrupt)
+        return {}
+    _interrupted = False
+    return {sig: signal.signal(sig, _raise_interrupt) for sig in STOP_SIGNALS}
+
+
+def _init_worker() -> None:
+    """Pool worker set-up: interrupts as in the parent, and no named semaphore for tqdm.
+
+    An interrupted worker leaves by ``os._exit`` (see :func:`_worker`), which skips the
+    finalizers that unlink tqdm's default write lock, a multiprocessing RLock (a named
+    semaphore): the resource tracker then warned about "leaked semaphore objects".  A thread
+    lock does the same job here, since spawned workers never shared that lock anyway.
+    """
+    from tqdm import tqdm
+
+    tqdm.set_lock(threading.RLock())
+    sigterm_as_interrupt()
 
 
 def _worker(spec: SequenceSpec, out_dir: str, options: GenerationOptions, progress: bool,
@@ -278,6 +314,45 @@ def _worker(spec: SequenceSpec, out_dir: str, options: GenerationOptions, progre
         # The writer has dropped its temp folder on the way out; leave now, or the pool would
         # hand this worker the next queued sequence and finish it unreported.
         os._exit(130)
+
+
+@contextlib.contextmanager
+def _pipe_errors_not_fatal() -> Iterator[None]:
+    """Ignore SIGPIPE while a process pool exists, then restore the caller's disposition.
+
+    The CLIs set SIGPIPE to its default (``| head`` ends them quietly), but the pool talks to
+    its workers through pipes: once interrupted workers are gone, the call queue's feeder
+    thread may still write to them, and with SIGPIPE at its default that write killed the
+    whole process (exit -13 instead of 130, and the semaphores were never unlinked:
+    "resource_tracker: ... leaked semaphore objects").  Ignored, the write fails with EPIPE,
+    which multiprocessing handles.
+    """
+    if not hasattr(signal, 'SIGPIPE') or threading.current_thread() is not \
+            threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGPIPE, previous)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Interrupted: cancel what is queued, stop the running workers, and wait for the teardown.
+
+    Ctrl-C reaches the workers by the process group, SIGTERM only us: pass SIGTERM on, so
+    running sequences drop their temp folders now instead of finishing unreported.  Then join
+    the pool's manager thread (``shutdown(wait=True)``): a ``wait=False`` shutdown forgot the
+    thread, which went on writing to the dead workers' pipes while the interpreter exited.
+    """
+    workers = list((getattr(pool, '_processes', None) or {}).values())
+    for proc in workers:
+        if proc.is_alive():
+            proc.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+    for proc in workers:
+        proc.join()
 
 
 @dataclass(frozen=True)
@@ -324,8 +399,9 @@ def generate_many(specs: Sequence[SequenceSpec], out_dir: str | os.PathLike[str]
     opts = replace(opts, camera_processes=False)
     # spawn: a fresh interpreter per worker, no GL/EGL state inherited from the parent.
     context = multiprocessing.get_context('spawn')
-    with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), mp_context=context,
-                             initializer=sigterm_as_interrupt) as pool:
+    with _pipe_errors_not_fatal(), ProcessPoolExecutor(
+            max_workers=min(jobs, len(specs)), mp_context=context,
+            initializer=_init_worker) as pool:
         futures = {pool.submit(_worker, spec, str(out_dir), opts, progress, i % jobs): spec
                    for i, spec in enumerate(specs)}
         try:
@@ -336,14 +412,7 @@ def generate_many(specs: Sequence[SequenceSpec], out_dir: str | os.PathLike[str]
                 except VslamWeatherError as err:
                     failed(spec.id, err)
         except KeyboardInterrupt:
-            # Ctrl-C reaches the workers by the process group, SIGTERM only us: cancel what is
-            # queued and pass SIGTERM on, so running sequences drop their temp folders now
-            # instead of finishing unreported.
-            workers = list((getattr(pool, '_processes', None) or {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for proc in workers:
-                if proc.is_alive():
-                    proc.terminate()
+            _stop_pool(pool)
             raise
     order = {spec.id: i for i, spec in enumerate(specs)}
     results.sort(key=lambda r: order[r.sequence_id])

@@ -175,8 +175,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               flush=True)
         return 130
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 1 if outcome.failures else 0
 
 

@@ -499,25 +499,32 @@ class SequenceWriter:
                          else self.path)
         if atomic and self.work_dir.exists():
             shutil.rmtree(self.work_dir)
-        (self.work_dir / IMAGE_DIR).mkdir(parents=True)
-        if write_depth:
-            (self.work_dir / DEPTH_DIR).mkdir()
-        self._pool = ThreadPoolExecutor(max_workers=max(1, workers),
-                                        thread_name_prefix='png-encode')
-        self._pending: list[_Pending] = []
-        self._lock = threading.Lock()
-        self._rec = open(self.work_dir / REC_FILE, 'w', newline='\n')
-        self._cam = open(self.work_dir / CAMERA_FILE, 'w', newline='\n')
-        self._rec.write('\t'.join(REC_COLUMNS) + '\n')
-        self._cam.write(','.join(CAMERA_COLUMNS) + '\n')
-        self._rec.flush()
-        self._cam.flush()
-        # The rig is known now: a recording killed before close() must still say its size.
-        self._write_meta(frame_count=0)
-        self.frame_count = 0
-        self._last_stamp: int | None = None
-        self._max_pending = 4 * max(1, workers)
-        self._closed = False
+        try:
+            (self.work_dir / IMAGE_DIR).mkdir(parents=True)
+            if write_depth:
+                (self.work_dir / DEPTH_DIR).mkdir()
+            self._pool = ThreadPoolExecutor(max_workers=max(1, workers),
+                                            thread_name_prefix='png-encode')
+            self._pending: list[_Pending] = []
+            self._lock = threading.Lock()
+            self._rec = open(self.work_dir / REC_FILE, 'w', newline='\n')
+            self._cam = open(self.work_dir / CAMERA_FILE, 'w', newline='\n')
+            self._rec.write('\t'.join(REC_COLUMNS) + '\n')
+            self._cam.write(','.join(CAMERA_COLUMNS) + '\n')
+            self._rec.flush()
+            self._cam.flush()
+            # The rig is known now: a recording killed before close() must still say its size.
+            self._write_meta(frame_count=0)
+            self.frame_count = 0
+            self._last_stamp: int | None = None
+            self._max_pending = 4 * max(1, workers)
+            self._closed = False
+        except BaseException:
+            # Interrupted (Ctrl-C/SIGTERM) or failed before __enter__: no __exit__ will
+            # drop the temp folder, so do it here.
+            if atomic:
+                shutil.rmtree(self.work_dir, ignore_errors=True)
+            raise
 
     def __enter__(self) -> SequenceWriter:
         return self

@@ -2,6 +2,15 @@
 # headless MuJoCo all work (after ./scripts/setup).
 # The PyPI Jazzy wheels install an ament index under <venv>/share but set no AMENT_PREFIX_PATH;
 # this file sets it, then sources colcon's install/setup.bash.
+# Safe under `set -euo pipefail`: colcon's and ROS's setup files read unset variables
+# (COLCON_TRACE, AMENT_TRACE_SETUP_FILES...), so the caller's -e/-u/pipefail are switched off
+# while they run and restored afterwards.
+# ($(set +o) would not do: command substitution drops -e.)
+_vwr_opts=""
+if [[ $- == *e* ]]; then _vwr_opts+="set -e;"; fi
+if [[ $- == *u* ]]; then _vwr_opts+="set -u;"; fi
+if [[ -o pipefail ]]; then _vwr_opts+="set -o pipefail;"; fi
+set +eu +o pipefail
 _vwr_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 if [[ -f /opt/ros/jazzy/setup.bash ]]; then
   source /opt/ros/jazzy/setup.bash
@@ -21,3 +30,5 @@ fi
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 # ROS_HOME/logs inside the checkout would be committed by accident; keep the default (~/.ros).
 unset _vwr_root
+eval "$_vwr_opts"
+unset _vwr_opts

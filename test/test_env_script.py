@@ -1,4 +1,4 @@
-"""``source scripts/env.sh`` works in CI scripts (``set -euo pipefail``) and keeps their options."""
+"""``source scripts/env.sh`` works in CI scripts (``set -euo pipefail``) and keeps options."""
 
 from __future__ import annotations
 

@@ -19,7 +19,6 @@ import time
 from typing import Any, Optional, Sequence
 
 from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -31,7 +30,7 @@ from std_srvs.srv import Trigger
 from vslam_weather_ros import catalog, paths
 from vslam_weather_ros.errors import CatalogError, ParameterError
 from vslam_weather_ros.frames import Pose
-from vslam_weather_ros.nodes.runtime import cli_args, coerce_parameter, run_node
+from vslam_weather_ros.nodes.runtime import cli_args, coerce_parameter, run_node, running, say
 from vslam_weather_ros.playback.gate import SETTLE_NS, SubscriberGate
 from vslam_weather_ros.playback.prefetch import Prefetcher
 from vslam_weather_ros.playback.schedule import (LatenessStats, NS_PER_S, Pacer,
@@ -383,7 +382,7 @@ class PlayerNode(Node):
                                f'of {", ".join(topics)}, then {SETTLE_NS / 1e9:g} s without '
                                f'a change')
         gate = SubscriberGate(wanted, SETTLE_NS)
-        while rclpy.ok():
+        while running():
             counts = [p.get_subscription_count() for p in self._stream_pubs]
             if gate.update(counts, time.monotonic_ns()):
                 self.get_logger().info(f'subscribers: {gate.describe(topics)}')
@@ -393,7 +392,7 @@ class PlayerNode(Node):
 
     def _await_turn(self, slot: Slot) -> Optional[str]:
         """Block until ``slot`` may go: 'paced', 'step', or None on shutdown."""
-        while rclpy.ok():
+        while running():
             with self._lock:
                 if self._pacer.paused:
                     if self._steps:
@@ -452,7 +451,7 @@ class PlayerNode(Node):
                 self._finished = True
                 for done in self._steps:
                     done.set()
-            print(self.report(), flush=True)
+            say(self.report())
             executor.shutdown(timeout_sec=1.0)
             spinner.join(timeout=2.0)
         return 0
@@ -495,6 +494,8 @@ class PlayerNode(Node):
 
     def _drain(self) -> None:
         """Give reliable subscribers the last frames before the publishers go away."""
+        if not running():
+            return  # stopped: the subscribers are going away too; don't wait 2 s each
         for pub in self._stream_pubs:
             pub.wait_for_all_acked(Duration(seconds=2))
 

@@ -11,8 +11,11 @@ publisher is; the publishers' offered profiles go into the bag.  ``qos`` forces 
 instead.  Publishers that start sending before discovery completes should wait for subscribers
 (the player's ``--wait-for-subscribers 1``).
 
-SIGINT/SIGTERM: the recorder stops taking messages, finishes every queued PNG, writes the MCAP
-summary and ``metadata.yaml``, and prints one summary line (arrived/written/dropped and why).
+SIGINT/SIGTERM (or ``--duration``, or an rclpy shutdown): the recorder takes what DDS has
+delivered already, stops, finishes every queued PNG, writes the MCAP summary and
+``metadata.yaml``, then prints one summary line (arrived/written/dropped and why) and exits 0.
+Further signals while it finishes are absorbed (``nodes.runtime``); only SIGKILL cuts it short
+(see docs/recording_and_export.md for restoring ``metadata.yaml`` then).
 """
 
 from __future__ import annotations
@@ -27,20 +30,23 @@ from typing import Any, Sequence
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from vslam_weather_ros.errors import ParameterError, RecorderError
 from vslam_weather_ros.formats.bag import BagOptions, check_type, QosSpec
-from vslam_weather_ros.nodes.runtime import run_node
+from vslam_weather_ros.nodes.runtime import (fail, run_node, running, say, spin_once, STOP,
+                                             stop_reason)
 from vslam_weather_ros.recording.session import FORMATS, Recorder, RecorderConfig
 from vslam_weather_ros.ros import messages
 from vslam_weather_ros.topics import TOPIC_TYPES
 
 PROG = 'recorder'
 DEFAULT_TOPICS = tuple(TOPIC_TYPES)
+#: After a stop, how long to keep taking messages DDS delivered already.
+TAKE_DELIVERED_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -275,35 +281,37 @@ class RecorderNode(Node):
         executor = SingleThreadedExecutor(context=self.context)
         executor.add_node(self)
         deadline = self._started + self.params.duration if self.params.duration else None
-        code = 0
         try:
-            while rclpy.ok(context=self.context):
-                try:
-                    executor.spin_once(timeout_sec=0.05)
-                except Exception:  # noqa: BLE001 - only a shutdown race is expected here
-                    if rclpy.ok(context=self.context):
-                        raise
-                    break  # SIGINT/SIGTERM invalidated the context under a running callback
+            while running(self.context) and spin_once(executor, self.context, 0.05):
                 self.recorder.flush_if_due()
                 if deadline is not None and time.monotonic() >= deadline:
-                    break
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+                    STOP.request('duration')
+            if rclpy.ok(context=self.context):
+                self._take_delivered(executor)
         finally:
             executor.remove_node(self)
             code = self._finish()
         return code
 
+    def _take_delivered(self, executor: SingleThreadedExecutor) -> None:
+        """Record what DDS has delivered but the executor has not handed over yet (bounded)."""
+        end = time.monotonic() + TAKE_DELIVERED_S
+        while time.monotonic() < end:
+            before = self.recorder.stats.arrived_total
+            if not spin_once(executor, self.context, 0.02) or \
+                    self.recorder.stats.arrived_total == before:
+                return
+
     def _finish(self) -> int:
+        """Close the outputs first, then report: a slow or gone reader cannot cost the data."""
+        reason = stop_reason(self.context)
         try:
             stats = self.recorder.close()
         except Exception as err:  # noqa: BLE001 - report, keep what is on disk
-            print(f'{PROG}: error: closing the outputs failed: {err}', file=sys.stderr,
-                  flush=True)
-            return 1
-        line = f'{PROG}: {stats.summary()}'
-        print(line, flush=True)
-        print(f'{PROG}: stats {json.dumps(stats.as_dict(), sort_keys=True)}', flush=True)
+            return fail(PROG, f'closing the outputs failed: {err}')
+        how = f' (stopped by {reason})' if reason else ''
+        say(f'{PROG}: {stats.summary()}{how}')
+        say(f'{PROG}: stats {json.dumps(stats.as_dict(), sort_keys=True)}')
         return 0
 
 

@@ -41,7 +41,7 @@ from vslam_weather_ros.catalog import (check_world_weather, custom_sequence, par
                                        ROAD_PARAMETERS, SequenceSpec, WORLDS)
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.frames import body_ned_to_base_flu
-from vslam_weather_ros.nodes.runtime import coerce_parameter, parse_cli, run_node
+from vslam_weather_ros.nodes.runtime import coerce_parameter, parse_cli, run_node, running, say
 from vslam_weather_ros.playback.gate import SubscriberGate
 from vslam_weather_ros.ros import messages, qos
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig, SimFrame, Simulator
@@ -224,7 +224,7 @@ class SimNode(Node):
         """
         gate = SubscriberGate(self.config.wait_for_subscribers)
         pubs = [*self._image_pubs.values(), *self._info_pubs.values(), self._odom_pub]
-        while rclpy.ok():
+        while running():
             counts = [p.get_subscription_count() for p in pubs]
             if gate.update(counts, time.monotonic_ns()):
                 return True
@@ -251,7 +251,7 @@ class SimNode(Node):
                 started = time.monotonic()
                 self._loop(started)
                 for pub in (*self._image_pubs.values(), self._odom_pub):
-                    if rclpy.ok(context=self.context):
+                    if running(self.context):
                         pub.wait_for_all_acked(Duration(seconds=2))
         except KeyboardInterrupt:
             pass
@@ -260,7 +260,7 @@ class SimNode(Node):
                 raise  # a real failure; a SIGTERM shutdown mid-publish just ends the run
         finally:
             elapsed = time.monotonic() - started
-            print(self.report(elapsed), flush=True)
+            say(self.report(elapsed))
             executor.shutdown(timeout_sec=1.0)
             spinner.join(timeout=2.0)
         return 0
@@ -268,7 +268,7 @@ class SimNode(Node):
     def _loop(self, started: float) -> None:
         period_s = 1.0 / self.config.rate_hz
         for frame in self.sim.frames(loop=self.config.loop):
-            if not rclpy.ok():
+            if not running():
                 return
             if self.config.realtime:
                 delay = started + frame.index * period_s - time.monotonic()

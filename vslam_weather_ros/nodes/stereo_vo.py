@@ -25,7 +25,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import ParameterError
 from vslam_weather_ros.evaluation.trajectory import TumWriter
-from vslam_weather_ros.nodes.runtime import cli_args, run_node
+from vslam_weather_ros.nodes.runtime import cli_args, run_node, say
 from vslam_weather_ros.ros import messages, qos
 from vslam_weather_ros.topics import FRAME_IDS, TOPICS
 from vslam_weather_ros.vo.stereo_vo import StereoVO, StereoVoConfig, TrackStatus
@@ -235,12 +235,12 @@ class StereoVoNode(Node):
         if self._tum is not None:
             self._tum.close()
         stats = self._vo.stats.as_dict() if self._vo else {'frames': 0}
-        # print, not the logger: after Ctrl-C the context (and /rosout) is already gone.
-        print(
+        # say, not the logger: after an external shutdown the context (and /rosout) is gone.
+        say(
             f'stereo_vo done: {stats.get("frames", 0)} pairs, {self.published} poses published, '
             f'{stats.get("lost", 0)} lost, {stats.get("keyframes", 0)} keyframes, '
             f'{stats.get("ms_per_frame", 0.0):.1f} ms/pair, {self.dropped_unpaired} unpaired '
-            f'images dropped, {self.dropped_late} pairs completed too late', flush=True)
+            f'images dropped, {self.dropped_late} pairs completed too late')
         super().destroy_node()
 
 

@@ -1,0 +1,261 @@
+"""Every way a node is stopped keeps the data and exits cleanly (real processes, real DDS).
+
+The signal sequences are the real ones: a terminal's Ctrl-C signals the whole process group,
+``ros2 launch`` then sends its own SIGINT to each child (ms later) and SIGTERM 5 s after that;
+``docker stop``/Kubernetes/``timeout`` send SIGTERM alone; rclpy can be shut down from inside the
+process.  Each run: player (looping, so it is mid-stream when stopped) -> stereo_vo -> recorder,
+all in one process group like a launch's children.  Checked after each: exit code 0, no
+traceback, the end-of-run lines, and a *complete* bag read back by rosbags and by ``mcap``
+(footer, summary, ``metadata.yaml``, every message the recorder says it wrote).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+from test.helpers import installed_executable, make_native_sequence
+import time
+from typing import Callable
+
+from mcap.reader import make_reader
+import pytest
+from rosbags.highlevel import AnyReader
+import yaml
+
+pytestmark = pytest.mark.dds
+VO_ODOM = '/vo/odom:nav_msgs/msg/Odometry'
+TOPICS = ['/stereo/left/image_raw', '/stereo/right/image_raw', '/stereo/left/camera_info',
+          '/stereo/right/camera_info', '/ground_truth/odom', VO_ODOM]
+
+
+@pytest.fixture(scope='module')
+def sequence(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_native_sequence(tmp_path_factory.mktemp('shutdown') / 'urban_default',
+                                frames=20, width=96, height=72, sequence_id='urban_default')
+
+
+def check_complete_bag(bag: Path, written: int | None = None) -> dict[str, int]:
+    """A finished rosbag2 MCAP: metadata.yaml, footer + summary, counts that agree."""
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    (mcap_file,) = bag.glob('*.mcap')
+    with mcap_file.open('rb') as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None, f'{bag}: no summary'
+        counted = sum(1 for _ in reader.iter_messages())
+    assert counted == summary.statistics.message_count == meta['message_count']
+    per_topic: dict[str, int] = {}
+    with AnyReader([bag]) as rosbags:
+        for connection, _, _ in rosbags.messages():
+            per_topic[connection.topic] = per_topic.get(connection.topic, 0) + 1
+    assert sum(per_topic.values()) == counted
+    if written is not None:
+        assert counted == written, (counted, written)
+    return per_topic
+
+
+def recorder_stats(out: str) -> dict:
+    (line,) = [ln for ln in out.splitlines() if ln.startswith('recorder: stats ')]
+    return json.loads(line[len('recorder: stats '):])
+
+
+def wait_for(what: Callable[[], bool], timeout: float, procs: list[subprocess.Popen],
+             why: str) -> None:
+    end = time.monotonic() + timeout
+    while not what():
+        assert time.monotonic() < end, why
+        assert all(p.poll() is None for p in procs), [p.returncode for p in procs]
+        time.sleep(0.05)
+
+
+def start_group(commands: list[list[str]], env: dict[str, str], **popen: object
+                ) -> list[subprocess.Popen]:
+    """Start the commands in one new process group (the first one's pid), like launch's."""
+    procs: list[subprocess.Popen] = []
+    for argv in commands:
+        group = 0 if not procs else procs[0].pid
+        procs.append(subprocess.Popen(argv, env=env, text=True, process_group=group,
+                                      **popen))  # type: ignore[call-overload]
+    return procs
+
+
+def _killpg(procs: list[subprocess.Popen], sig: int) -> None:
+    os.killpg(procs[0].pid, sig)
+
+
+def _each(procs: list[subprocess.Popen], sig: int) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(sig)
+
+
+#: The stop sequences under test (name -> what is sent).
+SEQUENCES: dict[str, Callable[[list[subprocess.Popen]], None]] = {
+    'ctrl_c': lambda procs: _killpg(procs, signal.SIGINT),
+    'ctrl_c_under_launch': lambda procs: (_killpg(procs, signal.SIGINT),
+                                          _each(procs, signal.SIGINT)),
+    'sigint_then_sigterm': lambda procs: (_killpg(procs, signal.SIGINT), time.sleep(0.2),
+                                          _each(procs, signal.SIGTERM)),
+    'sigterm': lambda procs: _each(procs, signal.SIGTERM),
+}
+
+
+def reap(procs: list[subprocess.Popen], timeout: float = 30.0) -> list[tuple[int, str, str]]:
+    """Exit code, stdout, stderr of each; SIGKILLs the group if any hangs (and fails)."""
+    results = []
+    try:
+        for p in procs:
+            out, err = p.communicate(timeout=timeout)
+            results.append((p.returncode, out, err))
+    finally:
+        if any(p.poll() is None for p in procs):
+            os.killpg(procs[0].pid, signal.SIGKILL)
+            for p in procs:
+                p.communicate(timeout=10)
+            pytest.fail('a node did not exit after being stopped')
+    return results
+
+
+@pytest.mark.parametrize('how', list(SEQUENCES))
+def test_pipeline_stops_cleanly_and_the_bag_is_complete(
+        how: str, sequence: Path, tmp_path: Path, ros_env: dict[str, str]) -> None:
+    bag = tmp_path / 'run_bag'
+    commands = [
+        [str(installed_executable('recorder')), '--out', str(bag), '--topics', *TOPICS,
+         '--flush-interval', '0.2'],
+        [str(installed_executable('stereo_vo')), '--tum', str(tmp_path / 'vo.txt')],
+        [str(installed_executable('player')), '--path', str(sequence), '--loop',
+         '--wait-for-subscribers', '1'],
+    ]
+    procs = start_group(commands, ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    mcap_file = bag / 'run_bag.mcap'
+    # Mid-stream: chunks are on disk (flushed every 0.2 s), the player is still looping.
+    wait_for(lambda: mcap_file.exists() and mcap_file.stat().st_size > 200_000, 90.0, procs,
+             'nothing recorded')
+    SEQUENCES[how](procs)
+    (rec, vo, player) = reap(procs)
+    for (code, out, err), name in zip((rec, vo, player), ('recorder', 'stereo_vo', 'player')):
+        assert code == 0, f'{name} exit {code}: {err[-2000:]}'
+        assert 'Traceback' not in out + err, f'{name}: {err[-3000:]}'
+    assert 'recorder: arrived' in rec[1] and 'stopped by SIG' in rec[1], rec[1]
+    assert 'stereo_vo done' in vo[1] and 'player: urban_default: published' in player[1]
+    stats = recorder_stats(rec[1])
+    assert sum(stats['arrived'].values()) == sum(stats['written'].values()) > 0
+    per_topic = check_complete_bag(bag, written=sum(stats['written'].values()))
+    assert per_topic['/stereo/left/image_raw'] >= 5
+    assert (tmp_path / 'vo.txt').read_text().endswith('\n')
+
+
+def test_sim_stops_cleanly_on_ctrl_c_under_launch_and_on_sigterm(
+        tmp_path: Path, ros_env: dict[str, str]) -> None:
+    for how in ('ctrl_c_under_launch', 'sigterm'):
+        bag = tmp_path / f'sim_{how}'
+        commands = [
+            [str(installed_executable('recorder')), '--out', str(bag), '--flush-interval',
+             '0.2'],
+            [str(installed_executable('sim')), '--ros-args', '-p', 'width:=64', '-p',
+             'height:=48', '-p', 'wait_for_subscribers:=1'],
+        ]
+        procs = start_group(commands, ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        mcap_file = bag / f'{bag.name}.mcap'
+        wait_for(lambda: mcap_file.exists() and mcap_file.stat().st_size > 50_000, 120.0,
+                 procs, 'nothing recorded from the sim')
+        SEQUENCES[how](procs)
+        (rec, sim) = reap(procs)
+        for (code, out, err), name in zip((rec, sim), ('recorder', 'sim')):
+            assert code == 0, f'{how}: {name} exit {code}: {err[-2000:]}'
+            assert 'Traceback' not in out + err, f'{how}: {name}: {err[-3000:]}'
+        assert 'sim: urban_default: published' in sim[1], sim[1]
+        check_complete_bag(bag, written=sum(recorder_stats(rec[1])['written'].values()))
+
+
+EXTERNAL_SHUTDOWN = """
+import sys, threading, time
+import rclpy
+from vslam_weather_ros.nodes import {module}
+
+def shut_down_later():
+    while not rclpy.ok():
+        time.sleep(0.05)
+    time.sleep({delay})
+    rclpy.shutdown()
+
+threading.Thread(target=shut_down_later, daemon=True).start()
+sys.exit({module}.main(['{module}', *sys.argv[1:]]))
+"""
+
+
+@pytest.mark.parametrize('module,args', [
+    ('recorder', ['--topics', '/ground_truth/odom']), ('stereo_vo', []),
+    ('player', ['--loop', '--rate', '1'])])
+def test_external_rclpy_shutdown_ends_the_node_cleanly(
+        module: str, args: list[str], sequence: Path, tmp_path: Path,
+        ros_env: dict[str, str]) -> None:
+    if module == 'recorder':
+        args = [*args, '--out', str(tmp_path / 'ext_bag')]
+    if module == 'player':
+        args = [*args, '--path', str(sequence)]
+    script = EXTERNAL_SHUTDOWN.format(module=module, delay=2.0)
+    done = subprocess.run([sys.executable, '-c', script, *args], env=ros_env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert 'Traceback' not in done.stdout + done.stderr, done.stderr
+    if module == 'recorder':
+        assert 'stopped by external shutdown' in done.stdout, done.stdout
+        check_complete_bag(tmp_path / 'ext_bag')
+
+
+def _fill_pipe(write_fd: int) -> int:
+    """Fill a pipe through a separate non-blocking description (the child's stays blocking)."""
+    fd = os.open(f'/proc/self/fd/{write_fd}', os.O_WRONLY | os.O_NONBLOCK)
+    total = 0
+    try:
+        while True:
+            try:
+                total += os.write(fd, b'.' * 65536)
+            except BlockingIOError:
+                return total
+    finally:
+        os.close(fd)
+
+
+def test_recorder_whose_output_nobody_reads_still_finishes_and_exits(
+        sequence: Path, tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """Like launch's pipes once the parent stops reading: full stdout/stderr must not hang it."""
+    bag = tmp_path / 'unread_bag'
+    read_end, write_end = os.pipe()
+    try:
+        rec = subprocess.Popen([str(installed_executable('recorder')), '--out', str(bag),
+                                '--topics', *TOPICS[:5], '--flush-interval', '0.2'],
+                               env=ros_env, stdout=write_end, stderr=write_end,
+                               process_group=0)
+        player = subprocess.Popen([str(installed_executable('player')), '--path',
+                                   str(sequence), '--loop', '--wait-for-subscribers', '1'],
+                                  env=ros_env, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL, process_group=rec.pid)
+        procs = [rec, player]
+        mcap_file = bag / 'unread_bag.mcap'
+        wait_for(lambda: mcap_file.exists() and mcap_file.stat().st_size > 200_000, 90.0,
+                 procs, 'nothing recorded')
+        filled = _fill_pipe(write_end)
+        assert filled >= 4096
+        SEQUENCES['ctrl_c_under_launch'](procs)
+        try:
+            rec.wait(timeout=20)
+            player.wait(timeout=20)
+        finally:
+            if rec.poll() is None or player.poll() is None:
+                os.killpg(rec.pid, signal.SIGKILL)
+                rec.wait(timeout=10)
+                player.wait(timeout=10)
+                pytest.fail('a node hung on its full output pipe')
+    finally:
+        os.close(write_end)
+    with os.fdopen(read_end, 'rb') as pipe:
+        text = pipe.read().decode(errors='replace')
+    assert rec.returncode == 0 and 'Traceback' not in text, text[-2000:]
+    check_complete_bag(bag)

@@ -221,3 +221,35 @@ def test_ground_truth_from_a_recorded_bag(shared: dict, tmp_path: Path) -> None:
     expected = evaluate(shared['gt'], shared['est'])
     assert data['paper_mean_error_m'] == pytest.approx(expected.paper_error_m, abs=1e-9)
     assert not (out / 'top_view.png').exists()
+
+
+def test_ci_gate_exit_code_names_the_failing_metric(shared: dict, tmp_path: Path) -> None:
+    """``--fail-above``/``--min-coverage``: 0 within the limits, 1 + one line naming the rest."""
+    est_file = write_tum(tmp_path / 'est.txt', shared['est'])
+    result = evaluate(shared['gt'], shared['est'])
+    base = [str(installed_executable('evaluate')), '--gt', str(shared['native']), '--est',
+            str(est_file)]
+
+    def run(*gate: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([*base, *gate], capture_output=True, text=True, timeout=120)
+
+    mean, ate = result.paper_error_m, result.ate_m.rmse
+    ok = run('--fail-above', f'mean={mean * 1.01 + 1e-9:.9f},ate_rmse={ate * 1.01 + 1e-9:.9f}',
+             '--min-coverage', f'{result.coverage - 0.01:.4f}')
+    assert ok.returncode == 0, ok.stderr
+    assert 'evaluate: gate passed: mean' in ok.stdout and 'coverage' in ok.stdout
+    too_strict = run('--fail-above', f'mean=10,ate_rmse={ate * 0.5:.9f}')
+    assert too_strict.returncode == 1, too_strict.stderr
+    (line,) = too_strict.stderr.strip().splitlines()
+    assert line.startswith('evaluate: gate failed: ate_rmse ') and 'mean' not in line
+    assert f'> {ate * 0.5:.4g} m' in line
+    coverage = run('--min-coverage', '0.95')  # 20 of 150 frames have no pose
+    assert coverage.returncode == 1
+    assert f'coverage {result.coverage:.4g} < 0.95' in coverage.stderr
+    for bad, message in (('mean=two', "'two' is not a number"), ('speed=1', 'unknown metric'),
+                         ('mean', 'expected METRIC=LIMIT'), ('mean=1,mean=2', 'given twice'),
+                         ('mean=-1', '>= 0')):
+        res = run('--fail-above', bad)
+        assert res.returncode == 2 and message in res.stderr, (bad, res.stderr)
+    res = run('--min-coverage', '90')
+    assert res.returncode == 2 and '--min-coverage' in res.stderr

@@ -15,6 +15,7 @@ from typing import Sequence
 
 from vslam_weather_ros.cli.common import cli_argv, print_error
 from vslam_weather_ros.errors import EvaluationError, VslamWeatherError
+from vslam_weather_ros.evaluation import gate
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig, EvaluationResult
 from vslam_weather_ros.evaluation.report import format_summary, write_report
 from vslam_weather_ros.evaluation.trajectory import load_trajectory, read_bag, Trajectory
@@ -70,7 +71,29 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--crop', action='store_true',
                         help="score only the ground truth within the estimate's time span")
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    ci = parser.add_argument_group('CI gate', 'exit 1 (one line naming what failed) when a '
+                                   'limit is exceeded, 0 when all hold')
+    ci.add_argument('--fail-above', metavar='METRIC=LIMIT[,...]',
+                    help=f'largest values that pass, e.g. mean=2.0,ate_rmse=1.5; metrics: '
+                    f'{", ".join(gate.METRICS)} (m; drift in m/100m)')
+    ci.add_argument('--min-coverage', type=float, metavar='FRACTION',
+                    help='smallest share of ground-truth frames with a pose, e.g. 0.9')
     return parser
+
+
+def _gate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> gate.Gate:
+    """The CI limits; a bad spec is a usage error (exit 2), like any bad flag."""
+    limits: dict[str, float] = {}
+    if args.fail_above is not None:
+        try:
+            limits = gate.parse_fail_above(args.fail_above)
+        except EvaluationError as err:
+            parser.error(f'--fail-above: {err}')
+    try:
+        return gate.Gate(limits, args.min_coverage)
+    except EvaluationError as err:
+        parser.error(f'--min-coverage: {err}')
+    raise AssertionError('unreachable')
 
 
 def _config(args: argparse.Namespace, parser: argparse.ArgumentParser) -> EvaluationConfig:
@@ -112,6 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(cli_argv(argv))
     config = _config(args, parser)
+    limits = _gate(args, parser)
     try:
         outcome = run(args, config)
     except VslamWeatherError as err:
@@ -120,6 +144,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(format_summary(outcome.result), flush=True)
     for kind, path in outcome.files.items():
         print(f'wrote {kind}: {path}')
+    if limits.active:
+        failed = gate.check(outcome.result, limits)
+        if failed is not None:
+            print(f'{PROG}: gate failed: {failed}', file=sys.stderr, flush=True)
+            return 1
+        print(f'{PROG}: gate passed: {gate.describe(outcome.result, limits)}', flush=True)
     return 0
 
 

@@ -3,14 +3,21 @@
 Starts the ``player`` with ``config/player.yaml`` and the arguments below on top.  Topic remaps
 let a consumer that expects other names (``/camera/left/image_raw``...) use the stream as is.
 ``use_sim_time:=true`` also makes the player publish ``/clock`` (the recorded stamps), so nodes
-launched beside it with ``use_sim_time`` run on dataset time.
+launched beside it with ``use_sim_time`` run on dataset time.  ``shutdown_when_done:=true`` ends
+the whole launch (this file's and any including file's nodes) ``settle_s`` seconds after the
+player exits: ``ros2 launch`` then stops the other nodes with SIGINT (they finish their files)
+and returns, so a CI job ends by itself.
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import (DeclareLaunchArgument, EmitEvent, RegisterEventHandler,
+                            TimerAction)
+from launch.conditions import IfCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
@@ -31,6 +38,8 @@ ARGUMENTS = [
     ('left_info', '/stereo/left/camera_info', 'topic name for the left CameraInfo'),
     ('right_info', '/stereo/right/camera_info', 'topic name for the right CameraInfo'),
     ('odom', '/ground_truth/odom', 'topic name for the ground-truth odometry'),
+    ('shutdown_when_done', 'false', 'end the whole launch when the player exits (CI)'),
+    ('settle_s', '0.0', 's between the player exiting and the shutdown (consumers finish)'),
 ]
 
 
@@ -61,6 +70,12 @@ def generate_launch_description() -> LaunchDescription:
             ('/ground_truth/odom', arg('odom')),
         ],
     )
+    # Any exit ends the launch, a failed one too: a CI job must never hang on a dead player.
+    shutdown_after_playback = RegisterEventHandler(
+        OnProcessExit(target_action=player, on_exit=[TimerAction(
+            period=arg('settle_s'),
+            actions=[EmitEvent(event=Shutdown(reason='playback finished'))])]),
+        condition=IfCondition(arg('shutdown_when_done')))
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=doc)
-         for name, default, doc in ARGUMENTS] + [player])
+         for name, default, doc in ARGUMENTS] + [player, shutdown_after_playback])

@@ -12,6 +12,11 @@ The ``slam_*_image`` / ``slam_*_info`` arguments are the SLAM node's own input n
 remapped onto the player's topics.  The recorder writes ``slam_odom`` (Odometry or PoseStamped)
 and the ground truth into the bag ``out``; score it with
 ``ros2 run vslam_weather_ros evaluate --gt <seq> --est <out> --topic <slam_odom>``.
+
+The launch ends by itself ``slam_settle_s`` seconds after playback (``shutdown_when_done``):
+the SLAM node gets that long to work off its queue, then every node is stopped with SIGINT, the
+recorder completes its bag and ``ros2 launch`` returns 0 (``shutdown_when_done:=false`` keeps
+everything running until Ctrl-C).
 """
 
 import os
@@ -53,12 +58,17 @@ def generate_launch_description() -> LaunchDescription:
          'large SLAM systems load vocabularies first'),
         ('record', 'true', 'record slam_odom and the ground truth'),
         ('out', 'slam_run', 'bag the recorder writes'),
+        ('shutdown_when_done', 'true', 'end the launch once playback is over (CI)'),
+        ('slam_settle_s', '3.0',
+         's the SLAM node and the recorder get after the last frame before the shutdown'),
     ]
     player = IncludeLaunchDescription(
         PythonLaunchDescriptionSource(os.path.join(share, 'launch', 'play.launch.py')),
         launch_arguments={'seq': arg('seq'), 'path': arg('path'), 'data_root': arg('data_root'),
                           'rate': arg('rate'), 'use_sim_time': arg('use_sim_time'),
-                          'wait_for_subscribers': '1'}.items())
+                          'wait_for_subscribers': '1',
+                          'shutdown_when_done': arg('shutdown_when_done'),
+                          'settle_s': arg('slam_settle_s')}.items())
     slam = Node(
         package=arg('slam_package'), executable=arg('slam_executable'), name=arg('slam_name'),
         output='screen',

@@ -260,3 +260,45 @@ def test_really_loads_with_launch(name: str) -> None:
 
     desc = PythonLaunchDescriptionSource(str(LAUNCH_DIR / name)).get_launch_description(None)
     assert isinstance(desc, LaunchDescription)
+
+
+def _calls(lf: LaunchFile, name: str) -> list[ast.Call]:
+    return [n for n in ast.walk(lf.tree) if isinstance(n, ast.Call) and (
+        getattr(n.func, 'id', None) == name or getattr(n.func, 'attr', None) == name)]
+
+
+def test_playback_end_can_shut_the_launch_down(launch_files: dict[str, LaunchFile]) -> None:
+    """play.launch.py: OnProcessExit(player) -> TimerAction(settle_s) -> Shutdown, if asked.
+
+    Without it ``play_with_slam`` never ended (the SLAM node and the recorder kept running) and
+    a CI job hung until killed, leaving the bag unfinished.
+    """
+    lf = launch_files['play.launch.py']
+    (handler,) = _calls(lf, 'RegisterEventHandler')
+    condition = lf.kwarg(handler, 'condition')
+    assert isinstance(condition, ast.Call) and condition.func.id == 'IfCondition'
+    assert lf.value(condition.args[0]) == ('$', 'shutdown_when_done')
+    assert lf.arguments['shutdown_when_done'] == 'false'  # plain playback: unchanged
+    (on_exit,) = _calls(lf, 'OnProcessExit')
+    target = lf.kwarg(on_exit, 'target_action')
+    assert isinstance(target, ast.Name)
+    (player_assign,) = [n for n in ast.walk(lf.tree) if isinstance(n, ast.Assign) and any(
+        isinstance(t, ast.Name) and t.id == target.id for t in n.targets)]
+    assert lf.value(lf.kwarg(player_assign.value, 'executable')) == 'player'
+    (timer,) = _calls(lf, 'TimerAction')
+    assert lf.value(lf.kwarg(timer, 'period')) == ('$', 'settle_s')
+    assert float(lf.arguments['settle_s']) >= 0
+    (emit,) = _calls(lf, 'EmitEvent')
+    assert getattr(lf.kwarg(emit, 'event').func, 'id', None) == 'Shutdown'
+
+
+def test_play_with_slam_ends_by_itself_after_a_settle_time(
+        launch_files: dict[str, LaunchFile]) -> None:
+    lf = launch_files['play_with_slam.launch.py']
+    assert lf.arguments['shutdown_when_done'] == 'true'
+    assert float(lf.arguments['slam_settle_s']) > 0
+    (include,) = lf.includes
+    given = lf.kwarg(include, 'launch_arguments').func.value
+    passed = {k.value: lf.value(v) for k, v in zip(given.keys, given.values)}
+    assert passed['shutdown_when_done'] == ('$', 'shutdown_when_done')
+    assert passed['settle_s'] == ('$', 'slam_settle_s')

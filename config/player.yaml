@@ -15,6 +15,7 @@ player:
     qos: reliable           # reliable | best_effort (images, camera_info, odometry)
     depth: 10               # QoS history depth
     wait_for_subscribers: 0 # hold the first frame until every topic has N subscribers
+    wait_for_topics: ''     # topics that must have them even if unsubscribed yet (a, b)
     restamp: false          # stamp with the time of publication
     prefetch: 8             # frames decoded ahead
     workers: 2              # decoding threads

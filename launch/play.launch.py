@@ -33,6 +33,7 @@ ARGUMENTS = [
     ('use_sim_time', 'false', 'publish /clock from the recorded stamps and use it'),
     ('qos', 'reliable', 'reliable | best_effort for images, camera_info, odometry'),
     ('wait_for_subscribers', '0', 'hold the first frame until the topics have N subscribers'),
+    ('wait_for_topics', '', 'comma-separated topics that must have them too (a late recorder)'),
     ('left_image', '/stereo/left/image_raw', 'topic name for the left images'),
     ('right_image', '/stereo/right/image_raw', 'topic name for the right images'),
     ('left_info', '/stereo/left/camera_info', 'topic name for the left CameraInfo'),
@@ -60,7 +61,8 @@ def generate_launch_description() -> LaunchDescription:
              'clock': ParameterValue(arg('use_sim_time'), value_type=bool),
              'qos': ParameterValue(arg('qos'), value_type=str),
              'wait_for_subscribers': ParameterValue(arg('wait_for_subscribers'),
-                                                    value_type=int)},
+                                                    value_type=int),
+             'wait_for_topics': ParameterValue(arg('wait_for_topics'), value_type=str)},
         ],
         remappings=[
             ('/stereo/left/image_raw', arg('left_image')),

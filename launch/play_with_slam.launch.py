@@ -26,7 +26,7 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription
 from launch.conditions import IfCondition
 from launch.launch_description_sources import PythonLaunchDescriptionSource
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
@@ -67,6 +67,10 @@ def generate_launch_description() -> LaunchDescription:
         launch_arguments={'seq': arg('seq'), 'path': arg('path'), 'data_root': arg('data_root'),
                           'rate': arg('rate'), 'use_sim_time': arg('use_sim_time'),
                           'wait_for_subscribers': '1',
+                          # the recorder subscribes after the SLAM node: don't start without it
+                          'wait_for_topics': PythonExpression(
+                              ["'/ground_truth/odom' if '", arg('record'),
+                               "'.lower() == 'true' else ''"]),
                           'shutdown_when_done': arg('shutdown_when_done'),
                           'settle_s': arg('slam_settle_s')}.items())
     slam = Node(

@@ -147,3 +147,27 @@ def running(name: str, args: list, env: dict) -> 'object':
                 proc.kill()
             proc.communicate(timeout=10)
     return _run()
+
+
+def check_complete_bag(bag: Path, written: int | None = None) -> dict[str, int]:
+    """A finished rosbag2 MCAP: metadata.yaml, footer + summary, counts that agree."""
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+    import yaml
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    (mcap_file,) = bag.glob('*.mcap')
+    with mcap_file.open('rb') as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None, f'{bag}: no summary'
+        counted = sum(1 for _ in reader.iter_messages())
+    assert counted == summary.statistics.message_count == meta['message_count']
+    per_topic: dict[str, int] = {}
+    with AnyReader([bag]) as rosbags:
+        for connection, _, _ in rosbags.messages():
+            per_topic[connection.topic] = per_topic.get(connection.topic, 0) + 1
+    assert sum(per_topic.values()) == counted
+    if written is not None:
+        assert counted == written, (counted, written)
+    return per_topic

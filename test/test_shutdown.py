@@ -17,14 +17,11 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-from test.helpers import installed_executable, make_native_sequence
+from test.helpers import check_complete_bag, installed_executable, make_native_sequence
 import time
 from typing import Callable
 
-from mcap.reader import make_reader
 import pytest
-from rosbags.highlevel import AnyReader
-import yaml
 
 pytestmark = pytest.mark.dds
 VO_ODOM = '/vo/odom:nav_msgs/msg/Odometry'
@@ -36,26 +33,6 @@ TOPICS = ['/stereo/left/image_raw', '/stereo/right/image_raw', '/stereo/left/cam
 def sequence(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return make_native_sequence(tmp_path_factory.mktemp('shutdown') / 'urban_default',
                                 frames=20, width=96, height=72, sequence_id='urban_default')
-
-
-def check_complete_bag(bag: Path, written: int | None = None) -> dict[str, int]:
-    """A finished rosbag2 MCAP: metadata.yaml, footer + summary, counts that agree."""
-    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    (mcap_file,) = bag.glob('*.mcap')
-    with mcap_file.open('rb') as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        assert summary is not None and summary.statistics is not None, f'{bag}: no summary'
-        counted = sum(1 for _ in reader.iter_messages())
-    assert counted == summary.statistics.message_count == meta['message_count']
-    per_topic: dict[str, int] = {}
-    with AnyReader([bag]) as rosbags:
-        for connection, _, _ in rosbags.messages():
-            per_topic[connection.topic] = per_topic.get(connection.topic, 0) + 1
-    assert sum(per_topic.values()) == counted
-    if written is not None:
-        assert counted == written, (counted, written)
-    return per_topic
 
 
 def recorder_stats(out: str) -> dict:

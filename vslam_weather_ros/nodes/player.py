@@ -65,6 +65,8 @@ class PlayerConfig:
         wait_for_subscribers: hold the first frame until this many subscribers are matched on
             every stream topic that has any (topics nobody wants do not hold playback) and
             the counts have not changed for 0.5 s (``playback.gate``).
+        wait_for_topics: comma-separated topics that must have those subscribers too, even
+            while nobody subscribes them yet (a recorder that subscribes after the SLAM node).
         restamp: stamp with the wall clock at publication instead of the recorded stamp.
         prefetch: frames decoded ahead of publication.
         workers: decoding threads.
@@ -82,6 +84,7 @@ class PlayerConfig:
     qos: str = 'reliable'
     depth: int = 10
     wait_for_subscribers: int = 0
+    wait_for_topics: str = ''
     restamp: bool = False
     prefetch: int = 8
     workers: int = 2
@@ -378,13 +381,18 @@ class PlayerNode(Node):
         if not wanted:
             return True
         topics = [p.topic_name for p in self._stream_pubs]
+        required = {t.strip() for t in self.config.wait_for_topics.split(',') if t.strip()}
+        if required - set(topics):
+            raise ParameterError(f'parameter wait_for_topics: {", ".join(sorted(required))} '
+                                 f'not among the published topics {", ".join(topics)}')
         self.get_logger().info(f'waiting for {wanted} subscriber(s) on every subscribed topic '
                                f'of {", ".join(topics)}, then {SETTLE_NS / 1e9:g} s without '
                                f'a change')
         gate = SubscriberGate(wanted, SETTLE_NS)
         while running():
             counts = [p.get_subscription_count() for p in self._stream_pubs]
-            if gate.update(counts, time.monotonic_ns()):
+            present = all(c >= wanted for t, c in zip(topics, counts) if t in required)
+            if gate.update(counts, time.monotonic_ns()) and present:
                 self.get_logger().info(f'subscribers: {gate.describe(topics)}')
                 return True
             self._sleep(20_000_000)

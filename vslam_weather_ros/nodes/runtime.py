@@ -17,6 +17,12 @@ of any exception; later signals are counted and absorbed.  Only SIGKILL (launch'
 its SIGINT) can cut the finalisation short.  The exit code after a stop is the node's normal
 one: 0, or 1 when finishing failed (e.g. the disk filled up).
 
+Orphaned.  ``ros2 launch`` (Jazzy) does not pass SIGTERM on: it logs "using SIGTERM can result
+in orphaned processes" and exits, and its children ran on (``timeout ros2 launch``, ``docker
+stop``: the recorder was later killed with its bag unfinished).  A node started by the ``ros2``
+CLI (``ros2 launch``/``ros2 run``; or any parent with ``VSLAM_WEATHER_STOP_WITH_PARENT=1``)
+therefore also stops, like on SIGINT, as soon as its parent process is gone.
+
 Output at the end goes through :func:`say`, which never blocks on a reader that stopped
 reading (a full stdout pipe would otherwise hang the process after its files were closed).
 """
@@ -45,6 +51,8 @@ from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: Longest wait of a spin step, i.e. how late a node notices a stop request.
 SPIN_STEP_S = 0.1
+#: ``1``: stop when the parent process exits; ``0``: never; unset: when the parent is ``ros2``.
+ENV_STOP_WITH_PARENT = 'VSLAM_WEATHER_STOP_WITH_PARENT'
 
 
 class RunnableNode(Protocol):
@@ -66,6 +74,18 @@ class StopRequest:
         self._event = threading.Event()
         self.reason = ''
         self.absorbed = 0
+        self._parent: int | None = None
+
+    def watch_parent(self) -> None:
+        """Stop (reason 'parent exited') once the parent that started us is gone; see above."""
+        wanted = os.environ.get(ENV_STOP_WITH_PARENT, '')
+        if wanted == '1' or (wanted != '0' and _started_by_ros2_cli()):
+            self._parent = os.getppid()
+
+    def check_parent(self) -> None:
+        if self._parent is not None and os.getppid() != self._parent:
+            self._parent = None
+            self.request('parent exited')
 
     def install(self) -> bool:
         """Take over SIGINT and SIGTERM (main thread only; returns whether it could)."""
@@ -118,8 +138,19 @@ class StopRequest:
 STOP = StopRequest()
 
 
+def _started_by_ros2_cli() -> bool:
+    """Is our parent ``ros2 launch``/``ros2 run`` (a Python running a ``ros2`` script)?"""
+    try:
+        with open(f'/proc/{os.getppid()}/cmdline', 'rb') as f:
+            argv = f.read().split(b'\0')
+    except OSError:
+        return False
+    return any(os.path.basename(arg) in (b'ros2', b'launch_test') for arg in argv[:3])
+
+
 def running(context: Context | None = None) -> bool:
     """Go on? False once a stop was requested or the rclpy context was shut down."""
+    STOP.check_parent()
     return not STOP.requested and rclpy.ok(context=context)
 
 
@@ -246,6 +277,7 @@ def run_node(make_node: Callable[[list[str]], Node], argv: Sequence[str] | None 
     args = list(sys.argv if argv is None else argv)
     prog = prog or os.path.basename(args[0] if args else 'node')
     installed = STOP.install()
+    STOP.watch_parent()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     code = 0

@@ -236,3 +236,68 @@ def test_recorder_whose_output_nobody_reads_still_finishes_and_exits(
         text = pipe.read().decode(errors='replace')
     assert rec.returncode == 0 and 'Traceback' not in text, text[-2000:]
     check_complete_bag(bag)
+
+
+def _stream_messages(mcap_file: Path) -> int:
+    """Messages an unfinished MCAP holds, by the stream reader (which stops at the torn end)."""
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    count = 0
+    try:
+        for record in StreamReader(str(mcap_file)).records:
+            count += isinstance(record, Message)
+    except Exception:  # noqa: BLE001 - no footer after SIGKILL: the stream just ends
+        pass
+    return count
+
+
+def test_sigkill_leaves_a_bag_that_export_repair_restores(
+        sequence: Path, tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """Only SIGKILL may leave a bag unfinished: ``export --repair`` makes it whole again."""
+    bag = tmp_path / 'killed_bag'
+    procs = start_group([
+        [str(installed_executable('recorder')), '--out', str(bag), '--flush-interval', '0.2',
+         '--topics', *TOPICS[:5]],
+        [str(installed_executable('player')), '--path', str(sequence), '--loop',
+         '--wait-for-subscribers', '1']], ros_env, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)
+    mcap_file = bag / 'killed_bag.mcap'
+    try:
+        wait_for(lambda: mcap_file.exists() and mcap_file.stat().st_size > 300_000, 90.0,
+                 procs, 'nothing recorded')
+        procs[0].kill()
+        procs[0].wait(timeout=10)
+        procs[1].send_signal(signal.SIGINT)
+        procs[1].wait(timeout=30)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+    assert procs[0].returncode == -signal.SIGKILL
+    assert not (bag / 'metadata.yaml').exists()
+    on_disk = _stream_messages(mcap_file)
+    assert on_disk > 0
+
+    def run(name: str, *args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([str(installed_executable(name)), *args], env=ros_env,
+                              capture_output=True, text=True, timeout=120)
+
+    # rosbags needs the summary: the torn file is refused in one line that says what to do
+    torn = run('player', '--path', str(mcap_file), '--rate', '0')
+    assert torn.returncode == 1 and 'export --repair' in torn.stderr, torn.stderr
+    assert len(torn.stderr.strip().splitlines()) == 1 and 'Traceback' not in torn.stderr
+    repaired = run('export', '--repair', str(bag))
+    assert repaired.returncode == 0, repaired.stderr
+    assert f'({on_disk} messages on 5 topics)' in repaired.stdout, repaired.stdout
+    fixed = tmp_path / 'killed_bag_repaired'
+    check_complete_bag(fixed, written=on_disk)
+    assert not (bag / 'metadata.yaml').exists()  # the input is left as it was
+    played = run('player', '--path', str(fixed), '--rate', '0')
+    assert played.returncode == 0 and 'published' in played.stdout, played.stderr
+    exported = run('export', '--path', str(fixed), '--to', 'native', '--out', str(tmp_path),
+                   '--name', 'from_killed', '--no-progress')
+    assert exported.returncode == 0, exported.stderr
+    again = run('export', '--repair', str(bag))
+    assert again.returncode == 1 and 'exists already' in again.stderr, again.stderr

@@ -33,8 +33,11 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument('--seq', metavar='ID', help='sequence id under the data root')
     src.add_argument('--path', type=Path, metavar='P',
                      help='a native sequence folder, a rosbag2 directory or a .mcap file')
-    parser.add_argument('--to', required=True, choices=[t.value for t in Target],
-                        help='output format')
+    src.add_argument('--repair', type=Path, metavar='BAG',
+                     help='copy a killed recording (no summary, no metadata.yaml) into a '
+                     'complete bag BAG_repaired (or --out/--name); BAG is left as it is')
+    parser.add_argument('--to', choices=[t.value for t in Target],
+                        help='output format (required unless --repair)')
     parser.add_argument('--out', type=Path, metavar='DIR', default=None,
                         help='folder to write into (default: data root for --seq, the '
                         "input's folder for --path)")
@@ -86,8 +89,31 @@ def run(args: argparse.Namespace) -> ExportResult:
         bar.close()
 
 
+def repair(args: argparse.Namespace) -> int:
+    from vslam_weather_ros.formats.bag_repair import repair_bag
+
+    out = None
+    if args.out is not None or args.name is not None:
+        folder = args.out if args.out is not None else args.repair.parent
+        out = folder / (args.name or f'{args.repair.name}_repaired')
+    try:
+        result = repair_bag(args.repair, out)
+    except VslamWeatherError as err:
+        print_error(PROG, err)
+        return 1
+    note = '' if not result.complete else ' (the input was complete already)'
+    print(f'wrote repaired bag: {result.path} ({result.messages} messages on {result.topics} '
+          f'topics){note}', flush=True)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(cli_argv(argv))
+    parser = build_parser()
+    args = parser.parse_args(cli_argv(argv))
+    if args.repair is not None:
+        return repair(args)
+    if args.to is None:
+        parser.error('the following arguments are required: --to')
     try:
         result = run(args)
     except VslamWeatherError as err:

@@ -520,15 +520,18 @@ class BagReader:
             raise SequenceError(f'bag {self.path} does not exist')
         if self.path.is_dir() and not (self.path / 'metadata.yaml').is_file():
             raise SequenceError(
-                f'bag {self.path} has no metadata.yaml (an interrupted recording? read its '
-                f'.mcap file directly, or `ros2 bag reindex` it)')
+                f'bag {self.path} has no metadata.yaml (a killed recording? `export --repair '
+                f'{self.path}` copies what is readable into a complete bag)')
         if self.path.is_file() and self.path.suffix != '.mcap':
             raise SequenceError(f'bag {self.path}: expected a rosbag2 directory or a .mcap file')
         try:
             reader = Reader(self.path)
             reader.open()
         except Exception as err:  # noqa: BLE001 - rosbags raises many kinds; one line each
-            raise SequenceError(f'bag {self.path} is malformed: {_one_line(err)}') from err
+            hint = ' (a killed recording has no summary: `export --repair` it)' \
+                if self.path.suffix == '.mcap' else ''
+            raise SequenceError(f'bag {self.path} is malformed: {_one_line(err)}{hint}') \
+                from err
         self._reader = reader
         return self
 

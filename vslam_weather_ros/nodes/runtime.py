@@ -139,7 +139,7 @@ STOP = StopRequest()
 
 
 def _started_by_ros2_cli() -> bool:
-    """Is our parent ``ros2 launch``/``ros2 run`` (a Python running a ``ros2`` script)?"""
+    """Whether our parent is ``ros2 launch``/``ros2 run`` (a Python running ``ros2``)."""
     try:
         with open(f'/proc/{os.getppid()}/cmdline', 'rb') as f:
             argv = f.read().split(b'\0')

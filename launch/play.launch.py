@@ -73,10 +73,13 @@ def generate_launch_description() -> LaunchDescription:
         ],
     )
     # Any exit ends the launch, a failed one too: a CI job must never hang on a dead player.
+    # Not when the launch is shutting down already (Ctrl-C): the settle time would only delay it.
+    settle_then_shut_down = TimerAction(
+        period=arg('settle_s'), actions=[EmitEvent(event=Shutdown(reason='playback finished'))])
     shutdown_after_playback = RegisterEventHandler(
-        OnProcessExit(target_action=player, on_exit=[TimerAction(
-            period=arg('settle_s'),
-            actions=[EmitEvent(event=Shutdown(reason='playback finished'))])]),
+        OnProcessExit(target_action=player,
+                      on_exit=lambda event, context: None if context.is_shutdown
+                      else [settle_then_shut_down]),
         condition=IfCondition(arg('shutdown_when_done')))
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=doc)

@@ -1,5 +1,7 @@
 """The README's CI recipe, run: generate, play_with_slam (it ends by itself), evaluate's gate.
 
+The commands and arguments are the README's (``## CI``), with absolute paths.
+
 Under the real ``ros2 launch`` where the tools exist (``test.ros2_tools``; skipped with the
 reason otherwise), and always with the same nodes started directly, so a CI without ``launch``
 still covers the flow.  The launch's stop paths are checked too: Ctrl-C of the whole process
@@ -32,7 +34,7 @@ def data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp('ci_data')
     done = subprocess.run([str(installed_executable('generate')), '--seq', 'urban_default',
                            '--max-frames', str(FRAMES), '--width', '320', '--height', '240',
-                           '--out', str(root), '--no-progress'],
+                           '--data-root', str(root), '--no-progress'],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     return root
@@ -74,7 +76,7 @@ def test_ci_flow_with_the_nodes_started_directly(data_root: Path, tmp_path: Path
                                  '--wait-for-subscribers', '1'], capture_output=True,
                                 text=True, env=ros_env, timeout=180)
         assert player.returncode == 0, player.stderr
-        time.sleep(2.0)  # play_with_slam's slam_settle_s
+        time.sleep(3.0)  # play_with_slam's slam_settle_s
         for proc in (vo, rec):
             proc.send_signal(signal.SIGINT)
         outputs = [proc.communicate(timeout=30) for proc in (vo, rec)]
@@ -135,7 +137,7 @@ def _gone(pid: int) -> bool:
 
 def slam_launch(root: Path, bag: Path, rate: str) -> Launch:
     return Launch(['play_with_slam.launch.py', 'seq:=urban_default', f'data_root:={root}',
-                   f'out:={bag}', f'rate:={rate}', 'slam_settle_s:=2.0'])
+                   f'out:={bag}', f'rate:={rate}'])
 
 
 def test_ci_flow_under_ros2_launch_ends_by_itself(data_root: Path, tmp_path: Path) -> None:

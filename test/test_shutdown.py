@@ -301,3 +301,33 @@ def test_sigkill_leaves_a_bag_that_export_repair_restores(
     assert exported.returncode == 0, exported.stderr
     again = run('export', '--repair', str(bag))
     assert again.returncode == 1 and 'exists already' in again.stderr, again.stderr
+
+
+def test_stop_request_keeps_the_first_signal_and_absorbs_the_rest() -> None:
+    from vslam_weather_ros.nodes.runtime import STOP_SIGNALS, StopRequest
+
+    previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    stop = StopRequest()
+    try:
+        assert stop.install()
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGTERM):
+            os.kill(os.getpid(), sig)  # a KeyboardInterrupt here would fail the test
+            time.sleep(0.01)
+        assert stop.requested and stop.reason == 'SIGTERM' and stop.absorbed == 2
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def test_say_gives_up_on_a_full_pipe_instead_of_hanging() -> None:
+    from vslam_weather_ros.nodes.runtime import say
+
+    read_end, write_end = os.pipe()
+    with os.fdopen(write_end, 'w') as stream, os.fdopen(read_end, 'rb') as reader:
+        _fill_pipe(write_end)
+        start = time.monotonic()
+        assert not say('recorder: summary', stream, timeout_s=0.3)
+        assert time.monotonic() - start < 2.0
+        reader.read(65536)
+        assert say('recorder: summary', stream, timeout_s=0.3)
+        assert os.get_blocking(write_end)  # the shared descriptor is left blocking

@@ -129,10 +129,11 @@ class StopRequest:
         return self._event.wait(timeout_s)
 
     def clear(self) -> None:
-        """Forget a request (tests that run several nodes in one process)."""
+        """Forget a request (a process that runs several nodes one after the other)."""
         self._event.clear()
         self.reason = ''
         self.absorbed = 0
+        self._parent = None
 
 
 STOP = StopRequest()
@@ -276,6 +277,7 @@ def run_node(make_node: Callable[[list[str]], Node], argv: Sequence[str] | None 
     """
     args = list(sys.argv if argv is None else argv)
     prog = prog or os.path.basename(args[0] if args else 'node')
+    STOP.clear()  # a request left by an earlier node in this process (tests) is not ours
     installed = STOP.install()
     STOP.watch_parent()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

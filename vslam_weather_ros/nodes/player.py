@@ -19,7 +19,6 @@ import time
 from typing import Any, Optional, Sequence
 
 from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -32,7 +31,7 @@ from std_srvs.srv import Trigger
 from vslam_weather_ros import catalog, paths
 from vslam_weather_ros.errors import CatalogError, ParameterError
 from vslam_weather_ros.frames import Pose
-from vslam_weather_ros.nodes.runtime import cli_args, coerce_parameter, run_node
+from vslam_weather_ros.nodes.runtime import cli_args, coerce_parameter, run_node, running, say
 from vslam_weather_ros.playback.gate import SETTLE_NS, SubscriberGate
 from vslam_weather_ros.playback.prefetch import Prefetcher
 from vslam_weather_ros.playback.schedule import (LatenessStats, NS_PER_S, Pacer,
@@ -67,6 +66,8 @@ class PlayerConfig:
         wait_for_subscribers: hold the first frame until this many subscribers are matched on
             every stream topic that has any (topics nobody wants do not hold playback) and
             the counts have not changed for 0.5 s (``playback.gate``).
+        wait_for_topics: comma-separated topics that must have those subscribers too, even
+            while nobody subscribes them yet (a recorder that subscribes after the SLAM node).
         restamp: stamp with the wall clock at publication instead of the recorded stamp.
         prefetch: frames decoded ahead of publication.
         workers: decoding threads.
@@ -84,6 +85,7 @@ class PlayerConfig:
     qos: str = 'reliable'
     depth: int = 10
     wait_for_subscribers: int = 0
+    wait_for_topics: str = ''
     restamp: bool = False
     prefetch: int = 8
     workers: int = 2
@@ -374,13 +376,18 @@ class PlayerNode(Node):
         if not wanted:
             return True
         topics = [p.topic_name for p in self._stream_pubs]
+        required = {t.strip() for t in self.config.wait_for_topics.split(',') if t.strip()}
+        if required - set(topics):
+            raise ParameterError(f'parameter wait_for_topics: {", ".join(sorted(required))} '
+                                 f'not among the published topics {", ".join(topics)}')
         self.get_logger().info(f'waiting for {wanted} subscriber(s) on every subscribed topic '
                                f'of {", ".join(topics)}, then {SETTLE_NS / 1e9:g} s without '
                                f'a change')
         gate = SubscriberGate(wanted, SETTLE_NS)
-        while rclpy.ok():
+        while running():
             counts = [p.get_subscription_count() for p in self._stream_pubs]
-            if gate.update(counts, time.monotonic_ns()):
+            present = all(c >= wanted for t, c in zip(topics, counts) if t in required)
+            if gate.update(counts, time.monotonic_ns()) and present:
                 self.get_logger().info(f'subscribers: {gate.describe(topics)}')
                 return True
             self._sleep(20_000_000)
@@ -388,7 +395,7 @@ class PlayerNode(Node):
 
     def _await_turn(self, slot: Slot) -> Optional[str]:
         """Block until ``slot`` may go: 'paced', 'step', or None on shutdown."""
-        while rclpy.ok():
+        while running():
             with self._lock:
                 if self._pacer.paused:
                     if self._steps:
@@ -450,7 +457,7 @@ class PlayerNode(Node):
                 self._finished = True
                 for done in self._steps:
                     done.set()
-            print(self.report(), flush=True)
+            say(self.report())
             executor.shutdown(timeout_sec=1.0)
             spinner.join(timeout=2.0)
         return 0
@@ -486,6 +493,8 @@ class PlayerNode(Node):
 
     def _drain(self) -> None:
         """Give reliable subscribers the last frames before the publishers go away."""
+        if not running():
+            return  # stopped: the subscribers are going away too; don't wait 2 s each
         for pub in self._stream_pubs:
             pub.wait_for_all_acked(Duration(seconds=2))
 

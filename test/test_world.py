@@ -36,7 +36,8 @@ def test_same_seed_same_model_other_seed_differs(world: str) -> None:
     def fingerprint(m: mujoco.MjModel) -> bytes:
         return b''.join(np.ascontiguousarray(x).tobytes() for x in (
             m.geom_pos, m.geom_size, m.geom_quat, m.geom_matid, m.tex_data, m.hfield_data,
-            m.mat_rgba, m.vis.quality.numslices))
+            m.mat_rgba, m.mesh_vert, m.mesh_normal, m.mesh_texcoord, m.mesh_face,
+            m.vis.quality.numslices))
 
     assert fingerprint(a) == fingerprint(b)
     assert fingerprint(a) != fingerprint(c)
@@ -102,9 +103,16 @@ def test_terrain_route_is_hilly_but_drivable() -> None:
     assert np.concatenate(slopes).max() < 12.0
 
 
-def _material_counts(m: mujoco.MjModel) -> dict[str, int]:
+def _material_counts(ws: world_mod.WorldSpec, m: mujoco.MjModel) -> dict[str, int]:
+    """Primitives per material family: those merged into meshes (``ws.contents``) and the
+    plain geoms (roads, ground) of the compiled model."""
     counts: dict[str, int] = {}
+    for name, centres in ws.contents.items():
+        key = name.rstrip('0123456789')
+        counts[key] = counts.get(key, 0) + len(centres)
     for i in range(m.ngeom):
+        if m.geom_type[i] == mujoco.mjtGeom.mjGEOM_MESH:
+            continue
         mat = m.geom_matid[i]
         name = m.material(mat).name if mat >= 0 else 'rgba'
         key = name.rstrip('0123456789')
@@ -114,8 +122,8 @@ def _material_counts(m: mujoco.MjModel) -> dict[str, int]:
 
 def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     ws_u, urban = _compiled('urban')
-    _, terrain = _compiled('terrain')
-    counts = _material_counts(urban)
+    ws_t, terrain = _compiled('terrain')
+    counts = _material_counts(ws_u, urban)
     assert counts['facade'] + counts['bungalow'] >= 40    # 40+ houses, 1 or 2 storeys
     assert counts['bungalow'] >= 5
     assert counts['gable'] == 2 * (counts['facade'] + counts['bungalow'])
@@ -129,18 +137,17 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     assert counts['needle'] >= 80     # conifers in the forest ring
     assert counts['metal'] >= 30      # street lights and sign posts
     assert urban.geom_type.tolist().count(mujoco.mjtGeom.mjGEOM_PLANE) == 1
-    objects = int(np.sum(terrain.geom_type != mujoco.mjtGeom.mjGEOM_HFIELD))
-    assert objects < urban.ngeom / 4
-    tcounts = _material_counts(terrain)
+    objects = sum(map(len, ws_t.contents.values()))
+    assert objects < sum(map(len, ws_u.contents.values())) / 4
+    tcounts = _material_counts(ws_t, terrain)
     assert tcounts['rock'] >= 40 and 10 <= tcounts['leaf'] + tcounts['needle'] <= 60
     assert terrain.nhfield == 192     # 8 x 8 tiles, three levels of detail
 
 
 def test_houses_line_both_sides_of_every_leg() -> None:
-    ws, m = _compiled('urban')
-    facade = [i for i in range(m.ngeom) if m.material(max(m.geom_matid[i], 0)).name
-              .startswith(('facade', 'bungalow')) and m.geom_size[i, 2] > 1.2]
-    pos = m.geom_pos[facade, :2]
+    ws, _ = _compiled('urban')
+    pos = np.concatenate([c[:, :2] for name, c in ws.contents.items()
+                          if name.startswith(('facade', 'bungalow'))])
     for (ax, ay), (bx, by) in ws.legs_ned:
         a, b = np.array([ax, -ay]), np.array([bx, -by])
         u = (b - a) / np.linalg.norm(b - a)

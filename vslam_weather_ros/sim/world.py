@@ -26,6 +26,7 @@ import numpy as np
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import textures as tx
 from vslam_weather_ros.sim.culling import lod_name, LOD_SWITCH_NUMERIC
+from vslam_weather_ros.sim.static_mesh import StaticBatcher
 from vslam_weather_ros.weather import WeatherParams
 
 WORLDS: tuple[str, ...] = ('urban', 'terrain')
@@ -82,6 +83,9 @@ class WorldSpec:
         seed: the seed everything was drawn from.
         weather: weather the road material was made for (road cover lives there).
         legs_ned: the road/corridor centre lines the world was laid out around.
+        contents: centres (N, 3) of the static primitives (boxes, cylinders, ellipsoids) of
+            each material; they are merged into chunked meshes (:mod:`static_mesh`), so the
+            compiled model's geom count no longer says what the world contains.
     """
 
     name: str
@@ -90,6 +94,8 @@ class WorldSpec:
     seed: int
     weather: WeatherParams
     legs_ned: tuple = ()
+    #: Centres (N, 3) of the static primitives per material, however they are drawn.
+    contents: dict = field(default_factory=dict)
     _height_fn: Callable[[np.ndarray, np.ndarray], np.ndarray] = field(repr=False, default=None)
 
     def ground_height(self, x_ned: float, y_ned: float) -> float:
@@ -223,6 +229,10 @@ class _Builder:
 
     name = ''
     extent_m = 600.0
+    #: Static visual primitives with a bounding radius under this are *details* (see
+    #: static_mesh): drawn only within the first LOD band of the world.
+    DETAIL_RADIUS_M = 1.5
+    BATCHABLE = ('box', 'cylinder', 'ellipsoid')
 
     def __init__(self, seed: int, weather: WeatherParams) -> None:
         self.seed = int(seed)
@@ -232,6 +242,10 @@ class _Builder:
         self.spec.compiler.degree = False
         self.body = self.spec.worldbody
         self._count = 0
+        self.batch = StaticBatcher(detail_radius_m=self.DETAIL_RADIUS_M,
+                                   slices=12, stacks=8)
+        self._materials: dict[str, tuple[mujoco.MjsMaterial, tuple, bool]] = {}
+        self._geom_materials: set[str] = set()
 
     def rng(self, purpose: str) -> np.random.Generator:
         """An independent stream per purpose, so adding one prop never shifts the others."""
@@ -257,11 +271,47 @@ class _Builder:
                                      shininess=shininess, reflectance=reflectance)
         if texture is not None:
             mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture
+        self._materials[name] = (mat, tuple(texrepeat), bool(texuniform))
         return name
 
+    def _rgba_material(self, rgba) -> str:
+        """A material for a plain-coloured primitive (MuJoCo's defaults for geom colours)."""
+        name = 'rgba_' + '_'.join(f'{int(round(c * 100)):03d}' for c in rgba)
+        if name not in self._materials:
+            self.material(name, rgba=tuple(rgba), specular=0.5, shininess=0.5)
+        return name
+
+    def finish_static(self) -> None:
+        """Merge the collected primitives into chunked meshes (see :mod:`static_mesh`).
+
+        Their materials get ``texrepeat`` 1 (the repeat is baked into the texture
+        coordinates); a material may not also dress an ordinary geom.
+        """
+        used = set(self.batch.placed)
+        shared = used & self._geom_materials
+        if shared:
+            raise SceneError(f'materials {sorted(shared)} used by meshes and by plain geoms')
+        for name in used:
+            mat = self._materials[name][0]
+            mat.texrepeat = [1.0, 1.0]
+            mat.texuniform = False
+        self.contents = {k: np.array(v) for k, v in self.batch.placed.items()}
+        self.batch.emit(self.spec, self.body)
+
     def geom(self, kind: str, size: Iterable[float], pos: Iterable[float], *, material: str = '',
-             rgba=None, quat=None, collide: bool = False, **extra) -> mujoco.MjsGeom:
+             rgba=None, quat=None, collide: bool = False, batch: bool = True,
+             **extra) -> mujoco.MjsGeom | None:
+        """Add a primitive (None when it went to the mesh batcher).
+
+        Static visual boxes, cylinders and ellipsoids are merged (:mod:`static_mesh`);
+        anything else, or ``batch=False``, becomes a geom.
+        """
         self._count += 1
+        if batch and not collide and kind in self.BATCHABLE and not extra:
+            self._batch_primitive(kind, size, pos, material, rgba, quat)
+            return None
+        if material:
+            self._geom_materials.add(material)
         gtype = getattr(mujoco.mjtGeom, f'mjGEOM_{kind.upper()}')
         g = self.body.add_geom(type=gtype, size=list(size), pos=list(pos), **extra)
         if material:
@@ -275,6 +325,19 @@ class _Builder:
             g.conaffinity = 0
         g.group = 0
         return g
+
+    def _batch_primitive(self, kind: str, size, pos, material: str, rgba, quat) -> None:
+        if not material:
+            material = self._rgba_material(rgba)
+        _, repeat, uniform = self._materials[material]
+        size = [float(x) for x in size]
+        if kind == 'box':
+            self.batch.box(material, size, pos, quat, uv='metric' if uniform else 'face',
+                           repeat=repeat)
+        elif kind == 'cylinder':
+            self.batch.cylinder(material, size[0], size[1], pos, quat, repeat=repeat)
+        else:
+            self.batch.ellipsoid(material, size, pos, quat, repeat=repeat)
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -330,6 +393,10 @@ def _rect(cx: float, cy: float, hx: float, hy: float) -> tuple[float, float, flo
 class _UrbanBuilder(_Builder):
     name = 'urban'
     extent_m = 600.0
+    #: Detail chunks (signs, plates, hedges...: radius < DETAIL_RADIUS_M) are drawn while their
+    #: chunk centre is nearer than this; a 0.6 m object there is 2 px, where the per-geom size
+    #: culling used to drop it.
+    DETAIL_DRAW_M = 120.0
 
     WALLS = ((0.86, 0.82, 0.72), (0.78, 0.80, 0.82), (0.88, 0.76, 0.62), (0.70, 0.74, 0.66),
              (0.92, 0.90, 0.86), (0.74, 0.62, 0.54), (0.66, 0.72, 0.80))
@@ -347,8 +414,11 @@ class _UrbanBuilder(_Builder):
         self.houses()
         self.street_furniture()
         self.forest_ring()
+        self.spec.add_numeric(name=LOD_SWITCH_NUMERIC, data=[self.DETAIL_DRAW_M], size=1)
+        self.finish_static()
         return WorldSpec(self.name, self.spec, self.extent_m, self.seed, self.weather,
-                         URBAN_LEGS_NED, lambda x, y: np.zeros(np.broadcast(x, y).shape))
+                         URBAN_LEGS_NED, self.contents,
+                         lambda x, y: np.zeros(np.broadcast(x, y).shape))
 
     def make_materials(self) -> None:
         rng = self.rng('materials')
@@ -413,7 +483,7 @@ class _UrbanBuilder(_Builder):
             top = 0.02 + 0.003 * i
             g = self.geom('box', (half, length / 2.0, top / 2.0),
                           (centre[0], centre[1], top / 2.0), material=material,
-                          quat=_yaw_quat(heading - math.pi / 2.0))
+                          quat=_yaw_quat(heading - math.pi / 2.0), batch=False)
             g.name = f'road{i}'
             self.occupied.add(roads[-1].bounds())
         side_w = SIDEWALK_WIDTH_M
@@ -748,6 +818,8 @@ class _TerrainBuilder(_Builder):
 
     name = 'terrain'
     extent_m = 800.0
+    #: Rocks under 1 m are details: drawn within the first LOD band (80 m, ~5 px there).
+    DETAIL_RADIUS_M = 1.0
     TILES = 8
     TILE_SAMPLES = 65          # per tile edge, shared with neighbours
     HALF_SIZE_M = 360.0        # terrain square half size
@@ -773,8 +845,9 @@ class _TerrainBuilder(_Builder):
         self.heights()
         self.tiles()
         self.props()
+        self.finish_static()
         return WorldSpec(self.name, self.spec, self.extent_m, self.seed, self.weather,
-                         TERRAIN_LEGS_NED, self.height_at)
+                         TERRAIN_LEGS_NED, self.contents, self.height_at)
 
     # Height field --------------------------------------------------------------------------
     def heights(self) -> None:

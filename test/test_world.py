@@ -141,7 +141,7 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     assert objects < sum(map(len, ws_u.contents.values())) / 4
     tcounts = _material_counts(ws_t, terrain)
     assert tcounts['rock'] >= 40 and 10 <= tcounts['leaf'] + tcounts['needle'] <= 60
-    assert terrain.nhfield == 192     # 8 x 8 tiles, three levels of detail
+    assert terrain.nhfield == 64      # 8 x 8 collision tiles (the ground is drawn as meshes)
 
 
 def test_houses_line_both_sides_of_every_leg() -> None:

@@ -167,24 +167,37 @@ class StaticBatcher:
         for key in sorted(self._batches):
             material, ix, iy, detail = key
             batch = self._batches[key]
-            v = np.concatenate(batch.verts)
-            centre = (v.min(0) + v.max(0)) / 2.0
             base = f'{prefix}_{material}_{ix}_{iy}'
             name = lod_name(base + '_detail', self.detail_level) if detail else base
-            mesh = spec.add_mesh(name=name)
-            mesh.uservert = (v - centre).astype(np.float32).ravel().tolist()
-            mesh.usernormal = np.concatenate(batch.normals).astype(np.float32).ravel().tolist()
-            mesh.usertexcoord = np.concatenate(batch.uvs).astype(np.float32).ravel().tolist()
-            mesh.userface = np.concatenate(batch.faces).astype(np.int32).ravel().tolist()
-            mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-            g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, pos=centre.tolist(),
-                              material=material, name=name)
-            g.contype = 0
-            g.conaffinity = 0
-            g.group = 0
+            add_mesh_geom(spec, body, name, material, np.concatenate(batch.verts),
+                          np.concatenate(batch.normals), np.concatenate(batch.uvs),
+                          np.concatenate(batch.faces))
         emitted = len(self._batches)
         self._batches.clear()
         return emitted
+
+
+def add_mesh_geom(spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, material: str,
+                  verts: np.ndarray, normals: np.ndarray, uvs: np.ndarray,
+                  faces: np.ndarray) -> mujoco.MjsGeom:
+    """Add a visual-only mesh asset + geom (vertices stored relative to their box centre).
+
+    Float32 vertices near the origin keep millimetres at 300 m; the geom sits at the centre.
+    """
+    centre = (verts.min(0) + verts.max(0)) / 2.0
+    mesh = spec.add_mesh(name=name)
+    mesh.uservert = (verts - centre).astype(np.float32).ravel().tolist()
+    mesh.usernormal = normals.astype(np.float32).ravel().tolist()
+    mesh.usertexcoord = uvs.astype(np.float32).ravel().tolist()
+    mesh.userface = faces.astype(np.int32).ravel().tolist()
+    # Shell inertia accepts open surfaces (ground tiles, skirts); the geoms are static anyway.
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, pos=centre.tolist(),
+                      material=material, name=name)
+    g.contype = 0
+    g.conaffinity = 0
+    g.group = 0
+    return g
 
 
 def _unit_cylinder(slices: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

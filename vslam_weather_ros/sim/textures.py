@@ -209,6 +209,29 @@ def terrain_ground(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
     return img
 
 
+def terrain_ground_variants(rng: np.random.Generator, size: int = 1024,
+                            count: int = 4) -> list[np.ndarray]:
+    """``count`` different rough-terrain ground textures (float RGB) for per-region variety.
+
+    The grass, soil and rock bases are shared (they cost most of the time); each variant has
+    its own soil/rock/dry masks, tufts and grain, so the structure ORB sees differs.
+    """
+    g = grass(rng, size)
+    s = soil(rng, size)
+    r = rock(rng, size)
+    out = []
+    for _ in range(count):
+        soil_mask = smoothstep(0.55, 0.68, fbm(rng, size, beta=2.3))
+        rock_mask = smoothstep(0.7, 0.8, fbm(rng, size, beta=2.5))
+        img = mix(mix(g, s, soil_mask), r, rock_mask)
+        dry = colorize((0.46, 0.44, 0.28), fbm(rng, size, beta=2.2), 0.25)
+        img = mix(img, dry, 0.45 * smoothstep(0.35, 0.75, fbm(rng, size, beta=2.8)))
+        img *= 1.0 + 0.25 * speckle(rng, size, 0.02)[..., None]
+        img *= 1.0 + 0.22 * (2.0 * fbm(rng, size, beta=0.3)[..., None] - 1.0)
+        out.append(img)
+    return out
+
+
 def mountain(rng: np.random.Generator, size: int = 512) -> np.ndarray:
     """Distant mountain flank: rock with snowy and green streaks."""
     r = rock(rng, size)

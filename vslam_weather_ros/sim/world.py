@@ -26,7 +26,8 @@ import numpy as np
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import textures as tx
 from vslam_weather_ros.sim.culling import lod_name, LOD_SWITCH_NUMERIC
-from vslam_weather_ros.sim.static_mesh import StaticBatcher
+from vslam_weather_ros.sim.ground_mesh import grid_normals, Regions, tile_parts
+from vslam_weather_ros.sim.static_mesh import add_mesh_geom, StaticBatcher
 from vslam_weather_ros.weather import WeatherParams
 
 WORLDS: tuple[str, ...] = ('urban', 'terrain')
@@ -814,28 +815,35 @@ def _distance_to_corner(p: np.ndarray, legs_flu) -> float:
 
 
 class _TerrainBuilder(_Builder):
-    """Heightfield hills in 8 x 8 tiles, a smooth drivable corridor and a mountain ring."""
+    """Hills (collision heightfield, drawn as LOD meshes), a drivable corridor, mountains."""
 
     name = 'terrain'
     extent_m = 800.0
-    #: Rocks under 1 m are details: drawn within the first LOD band (80 m, ~5 px there).
-    DETAIL_RADIUS_M = 1.0
-    TILES = 8
-    TILE_SAMPLES = 65          # per tile edge, shared with neighbours
+    TILES = 8                  # collision heightfield tiles per side
+    TILE_SAMPLES = 65          # per collision tile edge, shared with neighbours
+    VIS_TILES = 16             # visual mesh tiles per side (45 m)
     HALF_SIZE_M = 360.0        # terrain square half size
     CENTER_FLU = (-12.0, -41.0)
     ROUTE_RANGE_M = 22.0       # target height range along the route
     MAX_ROUTE_SLOPE = math.radians(9.0)
-    LOD_SWITCH_M = (80.0, 180.0)  # tile-centre distances where resolution halves
+    #: Tile-centre distances where the visual mesh resolution halves (1.4, 2.8, 5.6, 11 m).
+    LOD_SWITCH_M = (50.0, 110.0, 230.0)
+    #: Rocks under 0.7 m are details: drawn within the first LOD band (50 m, ~5 px there).
+    DETAIL_RADIUS_M = 0.7
+    GROUND_VARIANTS = 4
+    GROUND_PERIOD_M = 22.5     # metres per ground texture repeat (1024 px: 2.2 cm a texel)
+    REGION_SPACING_M = 16.0    # texture regions are about this wide
+    MOUNTAIN_LEVEL = 2         # the fixed level of detail of the mountain ring
 
     def build(self) -> WorldSpec:
         self.setup_visual((0.34, 0.54, 0.84), (0.80, 0.86, 0.92))
         self.legs = _legs_flu(TERRAIN_LEGS_NED)
         rng = self.rng('materials')
-        self.material('ground', self.texture('ground', tx.terrain_ground(rng, 1024)),
-                      texrepeat=(4.0, 4.0), specular=0.02)
+        # Mesh ground: texture coordinates carry the repeat (static_mesh convention).
+        for i, img in enumerate(tx.terrain_ground_variants(rng, 1024, self.GROUND_VARIANTS)):
+            self.material(f'ground{i}', self.texture(f'ground{i}', img), specular=0.02)
         self.material('mountain', self.texture('mountain', tx.mountain(rng, 512)),
-                      texrepeat=(2.0, 2.0), specular=0.02)
+                      specular=0.02)
         self.material('rock', self.texture('rock', tx.rock(rng, 256)), texrepeat=(1, 1))
         self.material('bark', self.texture('bark', tx.bark(rng)), texrepeat=(1, 2))
         self.material('leaf', self.texture('leaf', tx.foliage(rng, (0.18, 0.34, 0.14))),
@@ -925,22 +933,41 @@ class _TerrainBuilder(_Builder):
                 (g[i + 1, j] * (1 - tx_) + g[i + 1, j + 1] * tx_) * ty)
 
     def tiles(self) -> None:
-        """8 x 8 heightfield tiles, each three times: full, 1/2 and 1/4 resolution.
+        """Collision heightfields plus visual ground meshes in 16 x 16 tiles, four LODs each.
 
-        A CPU rasteriser pays per triangle: the full 513^2 field costs ~3x the suburb.  The
-        renderer switches each tile's geoms by camera distance (culling.LOD_*), so only the
-        tiles around the car are drawn at 1.4 m spacing.  Only the full-resolution tiles
-        collide.  Where levels meet, a coarse edge is a chord of the fine one: where the chord
-        rose above the fine edge its dark side wall showed as a line.  Each coarse tile is
-        therefore lowered by the largest chord excess of its level over all tiles (plus the
+        Only the 8 x 8 full-resolution heightfields collide; they sit in geom group 3, which
+        renderers hide by default, and the ground is *drawn* as meshes: a mesh carries
+        texture coordinates, so each ground region gets its own texture variant, rotation
+        and offset (:mod:`ground_mesh`: no 22.5 m period for place recognition to lock on)
+        and its triangles follow the same samples as the heightfield.
+
+        A CPU rasteriser pays per triangle: the renderer switches each tile's meshes by
+        camera distance (culling.LOD_*), so only the tiles around the car are drawn at 1.4 m
+        spacing.  Where levels meet, a coarse edge is a chord of the fine one; each coarse
+        level is lowered by the largest chord excess of its level over all tiles (plus the
         finer level's drop), so the nearer, finer tile always overlaps the seam from the
-        camera's side while same-level neighbours stay flush.
+        camera's side while same-level neighbours stay flush, and every tile hangs a skirt
+        so a seam never shows the sky.
         """
         s = self.TILE_SAMPLES - 1
         tile_m = 2 * self.HALF_SIZE_M / self.TILES
-        blocks = [[self.grid[r * s:(r + 1) * s + 1, c * s:(c + 1) * s + 1]
-                   for c in range(self.TILES)] for r in range(self.TILES)]
-        # One drop per level for all tiles: neighbours of one level then meet flush.
+        for r in range(self.TILES):
+            for c in range(self.TILES):
+                block = self.grid[r * s:(r + 1) * s + 1, c * s:(c + 1) * s + 1]
+                lo = float(block.min())
+                span = max(float(block.max()) - lo, 0.05)
+                name = f'tile_{r}_{c}'
+                hf = self.spec.add_hfield(name=name, nrow=block.shape[0], ncol=block.shape[1],
+                                          size=[tile_m / 2, tile_m / 2, span, 1.0])
+                hf.userdata = ((block - lo) / span).astype(np.float32).ravel().tolist()
+                g = self.geom('hfield', (0, 0, 0), (self.xs[c * s] + tile_m / 2,
+                                                    self.ys[r * s] + tile_m / 2, lo),
+                              hfieldname=name, collide=True)
+                g.name = name
+                g.group = 3
+        sv = (self.n - 1) // self.VIS_TILES
+        blocks = [[self.grid[r * sv:(r + 1) * sv + 1, c * sv:(c + 1) * sv + 1]
+                   for c in range(self.VIS_TILES)] for r in range(self.VIS_TILES)]
         drops = [0.0]
         for level in range(1, len(self.LOD_SWITCH_M) + 1):
             excess = max(_chord_excess(b, 2 ** level) for row in blocks for b in row)
@@ -948,23 +975,46 @@ class _TerrainBuilder(_Builder):
         self.lod_drops_m = tuple(drops)
         self.spec.add_numeric(name=LOD_SWITCH_NUMERIC, data=list(self.LOD_SWITCH_M),
                               size=len(self.LOD_SWITCH_M))
-        for r in range(self.TILES):
-            for c in range(self.TILES):
-                block = blocks[r][c]
-                lo = float(block.min())
-                span = max(float(block.max()) - lo, 0.05)
-                cx = self.xs[c * s] + tile_m / 2
-                cy = self.ys[r * s] + tile_m / 2
-                material = 'mountain' if self._box_distance(cx, cy) > 110.0 else 'ground'
+        normals = grid_normals(self.xs, self.ys, self.grid)
+        regions = Regions.draw(self.rng('ground regions'), (self.xs[0], self.ys[0]),
+                               (self.xs[-1], self.ys[-1]), self.REGION_SPACING_M,
+                               self.GROUND_VARIANTS)
+        vis_m = 2 * self.HALF_SIZE_M / self.VIS_TILES
+        mountains: dict[tuple[int, int], list] = {}
+        for r in range(self.VIS_TILES):
+            for c in range(self.VIS_TILES):
+                rows = slice(r * sv, (r + 1) * sv + 1)
+                cols = slice(c * sv, (c + 1) * sv + 1)
+                centre = (self.xs[c * sv] + vis_m / 2, self.ys[r * sv] + vis_m / 2)
+                # Mountain tiles are never nearer than ~80 m: one fixed level, merged 2 x 2
+                # (draw calls, not triangles, are what they would cost).
+                mountain = self._box_distance(*centre) > 110.0
                 for level, drop in enumerate(drops):
-                    data = block[::2 ** level, ::2 ** level]
-                    name = lod_name(f'tile_{r}_{c}', level)
-                    hf = self.spec.add_hfield(name=name, nrow=data.shape[0], ncol=data.shape[1],
-                                              size=[tile_m / 2, tile_m / 2, span, 1.0])
-                    hf.userdata = ((data - lo) / span).astype(np.float32).ravel().tolist()
-                    g = self.geom('hfield', (0, 0, 0), (cx, cy, lo - drop), material=material,
-                                  hfieldname=name, collide=level == 0)
-                    g.name = name
+                    if mountain and level != self.MOUNTAIN_LEVEL:
+                        continue
+                    k = 2 ** level
+                    xs, ys = self.xs[cols][::k], self.ys[rows][::k]
+                    z = self.grid[rows, cols][::k, ::k] - drop
+                    parts = tile_parts(xs, ys, z, normals[rows, cols][::k, ::k],
+                                       None if mountain else regions,
+                                       2 * self.GROUND_PERIOD_M if mountain
+                                       else self.GROUND_PERIOD_M,
+                                       skirt_m=drops[-1] - drop + 0.5, single=level > 0)
+                    if mountain:
+                        mountains.setdefault((r // 2, c // 2), []).extend(parts)
+                        continue
+                    for part in parts:
+                        add_mesh_geom(self.spec, self.body,
+                                      lod_name(f'ground_{r}_{c}_v{part.variant}', level),
+                                      f'ground{part.variant}', part.verts, part.normals,
+                                      part.uvs, part.faces)
+        for (r, c), parts in sorted(mountains.items()):
+            offsets = np.cumsum([0] + [len(p.verts) for p in parts[:-1]])
+            add_mesh_geom(self.spec, self.body, f'mountain_{r}_{c}', 'mountain',
+                          np.concatenate([p.verts for p in parts]),
+                          np.concatenate([p.normals for p in parts]),
+                          np.concatenate([p.uvs for p in parts]),
+                          np.concatenate([p.faces + o for p, o in zip(parts, offsets)]))
 
     def props(self) -> None:
         """Rocks and a few trees, kept off the drivable corridor."""

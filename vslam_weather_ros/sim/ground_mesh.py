@@ -191,7 +191,8 @@ def _with_skirt(part: MeshPart, xs: np.ndarray, ys: np.ndarray, z: np.ndarray,
     uvs = np.concatenate([np.stack([along / period_m, np.zeros(n)], 1),
                           np.stack([along / period_m, np.full(n, depth_m / period_m)], 1)])
     i = np.arange(n - 1)
-    quads = np.concatenate([np.stack([i, i + 1, n + i + 1], 1), np.stack([i, n + i + 1, n + i], 1)])
+    quads = np.concatenate([np.stack([i, i + 1, n + i + 1], 1),
+                            np.stack([i, n + i + 1, n + i], 1)])
     faces = np.concatenate([quads, quads[:, ::-1]]) + len(part.verts)
     return MeshPart(part.variant, np.concatenate([part.verts, verts]),
                     np.concatenate([part.normals, normals]), np.concatenate([part.uvs, uvs]),

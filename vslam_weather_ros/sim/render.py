@@ -214,6 +214,8 @@ class StereoRenderer:
         if sky_depth_m is None:
             sky_depth_m = SKY_FRACTION_OF_FAR * far
         self.sky_depth_m = float(sky_depth_m)
+        # b + C at the sky threshold (see _render_one), as float32 like the depth maths.
+        self._sky_sum = float(np.float32(self._D / np.float32(self.sky_depth_m)))
         self._gl = None
         self._ctx = None
         try:
@@ -314,11 +316,14 @@ class StereoRenderer:
         mujoco.mjr_readPixels(self._raw_rgb, self._raw_depth, self._rect, self._ctx)
         np.copyto(rgb, self._raw_rgb[::-1])
         # Reversed-Z: b = 1 at near, 0 at far; planar z = D / (b + C), computed in float32.
+        # Sky (z > sky_depth_m) is b + C <= D / sky_depth_m: zeroing those first makes the
+        # division give +inf there, without a boolean-indexed write (1-3 ms a camera).
         flipped = self._raw_depth[::-1]
         np.add(flipped, self._C, out=depth)
-        np.divide(self._D, depth, out=depth)
-        np.greater(depth, self.sky_depth_m, out=self._sky_mask)
-        depth[self._sky_mask] = np.inf
+        cv2.threshold(depth, self._sky_sum, 0.0, cv2.THRESH_TOZERO, dst=depth)
+        np.equal(depth, 0.0, out=self._sky_mask)
+        with np.errstate(divide='ignore'):
+            np.divide(self._D, depth, out=depth)
         if self._sky is not None:
             self._sky.paint(rgb, self._sky_mask, data.cam_xmat[cid])
         for hook in self.image_hooks:

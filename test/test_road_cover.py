@@ -87,6 +87,6 @@ def test_built_world_road_cover_and_other_textures_untouched() -> None:
     assert abs(measured - 0.5) <= 0.05, measured
     for name in ('grass', 'sidewalk', 'facade0'):
         assert np.array_equal(_texture(clear, name), _texture(wet, name)), name
-    mat_clear = clear.material('road_leg0')
-    mat_wet = wet.material('road_leg0')
+    mat_clear = clear.material('road')
+    mat_wet = wet.material('road')
     assert mat_wet.specular[0] > mat_clear.specular[0]

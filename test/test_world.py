@@ -12,8 +12,9 @@ import pytest
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import world as world_mod
+from vslam_weather_ros.sim.aliasing import near_duplicate_fraction, orb_descriptors
 from vslam_weather_ros.sim.render import add_stereo_cameras, StereoRenderer, yaw_pitch_quat
-from vslam_weather_ros.sim.world import build_world, route_poses_flu, WORLDS
+from vslam_weather_ros.sim.world import build_world, route_pose_at, route_poses_flu, WORLDS
 from vslam_weather_ros.weather import WeatherParams
 
 
@@ -129,7 +130,7 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     assert counts['gable'] == 2 * (counts['facade'] + counts['bungalow'])
     assert counts['roof'] >= 80
     assert counts['shadow'] >= 40     # contact shadows under trees and parked cars
-    assert counts['road_leg'] == len(ws_u.legs_ned)
+    assert counts['road'] >= 70       # 10 m road segments, each its own piece of the atlas
     assert counts['sidewalk'] >= 40   # sidewalks and garden paths
     assert counts['paint'] >= 8       # parked cars
     assert counts['fence'] >= 30
@@ -173,8 +174,7 @@ def test_road_texture_and_material_are_the_weather_plug_in_point(monkeypatch) ->
     adr = m.tex_adr[tid]
     texels = m.tex_data[adr:adr + 64 * 64 * 3].reshape(-1, 3)
     assert (texels == [255, 0, 0]).all()
-    road_mats = [i for i in range(m.nmat) if m.material(i).name.startswith('road_leg')]
-    assert road_mats and all(m.mat_specular[i] == pytest.approx(0.9) for i in road_mats)
+    assert m.mat_specular[m.material('road').id] == pytest.approx(0.9)
 
 
 def _orb_along_route(world: str, count: int) -> list[int]:
@@ -261,3 +261,51 @@ def test_world_pairs_are_stereo_consistent(world: str) -> None:
     valid[:, :70] = False
     assert valid.sum() > 8000
     assert np.median(np.abs(disparity[valid] - expected[valid])) < 0.5
+
+
+def _route_descriptors(world: str, places_m: list[float], max_depth_m: float) -> dict:
+    """ORB descriptors of the left view at each arc length (full image and near ground)."""
+    rig = StereoRig.paper()
+    ws = build_world(world, seed=1)
+    add_stereo_cameras(ws.spec.worldbody.add_body(name='rig', mocap=True), rig)
+    m = ws.spec.compile()
+    d = mujoco.MjData(m)
+    out = {}
+    with StereoRenderer(m, rig) as renderer:
+        for s in places_m:
+            pos, yaw = route_pose_at(ws, s)
+            d.mocap_pos[0] = pos
+            d.mocap_quat[0] = yaw_pitch_quat(yaw)
+            mujoco.mj_forward(m, d)
+            frame = renderer.render(d)
+            out[s] = (orb_descriptors(frame.left_rgb),
+                      orb_descriptors(frame.left_rgb, frame.left_depth_m, max_depth_m))
+    return out
+
+
+@pytest.mark.parametrize('world', WORLDS)
+def test_distant_route_views_do_not_look_alike(world: str) -> None:
+    """No perceptual aliasing: views >= 30 m apart share far fewer near-identical ORB
+    descriptors (Hamming <= 32, :mod:`sim.aliasing`) than views 1 m apart.
+
+    Measured with these 3 starts x offsets 30/40/45/60 m (seed 1; ``scripts/place_similarity``
+    gives more): full image, 1 m apart: mean 0.48 urban, 0.59 terrain; >= 30 m apart: mean
+    0.044 urban, 0.21 terrain (terrain really sees the same hills and ground ahead).
+    Keypoints nearer than 12 m only (disjoint ground): >= 30 m apart at most 0.06 urban
+    (lane markings), 0.00 terrain.  The worlds before the road atlas and the terrain regions
+    fail the last check: 0.74-0.90 urban at 40 and 60 m (the 20 m road texture) and 0.46-0.54
+    terrain at 45 m (the 22.5 m ground texture), where ORB-SLAM3 closed false loops.
+    """
+    starts = [60.0, 300.0, 540.0]
+    offsets = [30.0, 40.0, 45.0, 60.0]
+    places = sorted({s + o for s in starts for o in [0.0, 1.0] + offsets})
+    desc = _route_descriptors(world, places, max_depth_m=12.0)
+    close = [near_duplicate_fraction(desc[s][0], desc[s + 1.0][0]) for s in starts]
+    far = [near_duplicate_fraction(desc[s][0], desc[s + o][0]) for s in starts for o in offsets]
+    near_far = [near_duplicate_fraction(desc[s][1], desc[s + o][1])
+                for s in starts for o in offsets]
+    print(world, 'close', np.round(close, 3), 'far', np.round(far, 3), 'near ground far',
+          np.round(near_far, 3))
+    assert np.mean(close) >= 0.35, close               # the measure sees the same place
+    assert np.mean(far) < 0.5 * np.mean(close), (far, close)
+    assert max(near_far) <= 0.3, near_far               # no repeated ground texture

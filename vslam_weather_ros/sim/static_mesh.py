@@ -94,8 +94,11 @@ class StaticBatcher:
 
     # Primitives ------------------------------------------------------------------------------
     def box(self, material: str, half: np.ndarray, pos: np.ndarray, quat=None, *,
-            uv: str = 'face', repeat=(1.0, 1.0)) -> None:
-        """Add a box of half sizes ``half`` at ``pos`` rotated by ``quat`` (w, x, y, z)."""
+            uv: str = 'face', repeat=(1.0, 1.0), offset=(0.0, 0.0)) -> None:
+        """Add a box of half sizes ``half`` at ``pos`` rotated by ``quat`` (w, x, y, z).
+
+        ``offset`` shifts the texture coordinates (in texture repeats) on every face.
+        """
         half = np.asarray(half, float)
         verts, normals, uvs, faces = [], [], [], []
         rep = np.asarray(repeat, float)
@@ -126,8 +129,8 @@ class StaticBatcher:
         cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         inward = (cross * vn[f[:, 0]]).sum(1) < 0
         f[inward] = f[inward][:, ::-1]
-        self._add(material, v, vn, np.concatenate(uvs), f, pos, quat,
-                  float(np.linalg.norm(half)))
+        self._add(material, v, vn, np.concatenate(uvs) + np.asarray(offset, float), f, pos,
+                  quat, float(np.linalg.norm(half)))
 
     def cylinder(self, material: str, radius: float, half_height: float, pos: np.ndarray,
                  quat=None, *, repeat=(1.0, 1.0)) -> None:
@@ -146,6 +149,15 @@ class StaticBatcher:
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
         self._add(material, v * radii, normals, t * np.asarray(repeat, float), f, pos, quat,
                   float(radii.max()))
+
+    def triangles(self, material: str, verts: np.ndarray, normals: np.ndarray,
+                  uvs: np.ndarray, faces: np.ndarray) -> None:
+        """Add ready-made world-frame triangles (road strips, decals) as one primitive."""
+        verts = np.asarray(verts, float)
+        centre = (verts.min(0) + verts.max(0)) / 2.0
+        radius = float(np.linalg.norm(verts - centre, axis=1).max())
+        self._add(material, verts - centre, np.asarray(normals, float), np.asarray(uvs, float),
+                  np.asarray(faces, int), centre, None, radius)
 
     def _add(self, material: str, v: np.ndarray, n: np.ndarray, uv: np.ndarray, f: np.ndarray,
              pos, quat, radius: float) -> None:

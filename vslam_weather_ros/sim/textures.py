@@ -111,6 +111,84 @@ def road(rng: np.random.Generator, *, size: int = 512, width_m: float = 10.0,
     return img
 
 
+def _stamp_ellipse(img: np.ndarray, cy: float, cx: float, ry: float, rx: float,
+                   value: np.ndarray, weight: float = 1.0) -> None:
+    """Blend ``value`` (RGB) into ``img`` inside an axis-aligned ellipse (pixels)."""
+    h, w = img.shape[:2]
+    y0, y1 = max(int(cy - ry) - 1, 0), min(int(cy + ry) + 2, h)
+    x0, x1 = max(int(cx - rx) - 1, 0), min(int(cx + rx) + 2, w)
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    inside = ((yy - cy) / ry) ** 2 + ((xx - cx) / rx) ** 2 <= 1.0
+    region = img[y0:y1, x0:x1]
+    region[inside] = region[inside] * (1.0 - weight) + value * weight
+
+
+def road_variant(rng: np.random.Generator, *, size: int = 512, width_m: float = 10.0,
+                 length_m: float = 20.0) -> np.ndarray:
+    """One road strip variant: :func:`road` plus its own repairs, cracks, tyre marks, manhole.
+
+    The centre dashes sit symmetrically in every 10 m (``|v mod 10 - 5| < 2``), so a strip
+    reversed along the road keeps the dash rhythm, and the markings are symmetric across it,
+    so a mirrored strip is a valid road too: variants x halves x flips give 32 looks.
+    """
+    img = asphalt(rng, size)
+    px_u = size / width_m
+    px_v = size / length_m
+    u = (np.arange(size) + 0.5) / px_u - width_m / 2.0
+    v = (np.arange(size) + 0.5) / px_v
+    # Repair patches: darker or lighter rectangles of fresher asphalt.
+    fresh = asphalt(rng, size) * 0.8
+    for _ in range(int(rng.integers(1, 4))):
+        h = int(rng.uniform(0.8, 4.0) * px_v)
+        w = int(rng.uniform(0.8, 3.5) * px_u)
+        y0 = int(rng.integers(0, size - h))
+        x0 = int(rng.integers(0, size - w))
+        img[y0:y0 + h, x0:x0 + w] = fresh[y0:y0 + h, x0:x0 + w] * rng.uniform(0.85, 1.25)
+    # Cracks: thin dark random walks.
+    for _ in range(int(rng.integers(3, 8))):
+        y, x = rng.uniform(0, size, 2)
+        heading = rng.uniform(0, 2 * np.pi)
+        for _ in range(int(rng.integers(20, 90))):
+            heading += rng.normal(0.0, 0.35)
+            y = (y + 2.0 * np.sin(heading)) % size
+            x = (x + 2.0 * np.cos(heading)) % size
+            img[int(y), int(x)] *= 0.45
+            img[int(y), (int(x) + 1) % size] *= 0.6
+    # Tyre marks: faint dark streaks along the wheel paths of both lanes.
+    for lane in (-2.5, 2.5):
+        for wheel in (-0.8, 0.8):
+            if rng.uniform() < 0.5:
+                continue
+            centre = int((lane + wheel + width_m / 2.0) * px_u)
+            y0 = int(rng.integers(0, size // 2))
+            y1 = min(size, y0 + int(rng.uniform(3.0, 12.0) * px_v))
+            img[y0:y1, max(centre - 4, 0):centre + 4] *= rng.uniform(0.8, 0.92)
+    if rng.uniform() < 0.5:  # a manhole cover in one lane
+        cy = rng.uniform(0.1, 0.9) * size
+        cx = (rng.choice([-2.5, 2.5]) + rng.uniform(-0.8, 0.8) + width_m / 2.0) * px_u
+        r = 0.35
+        _stamp_ellipse(img, cy, cx, r * px_v, r * px_u, np.array([0.2, 0.2, 0.21]))
+        _stamp_ellipse(img, cy, cx, 0.8 * r * px_v, 0.8 * r * px_u,
+                       np.array([0.33, 0.33, 0.34]))
+    edge = (np.abs(np.abs(u) - (width_m / 2.0 - 0.6)) < 0.08)
+    centre = (np.abs(u) < 0.08)[None, :] & (np.abs(v % 10.0 - 5.0) < 2.0)[:, None]
+    wear = 0.85 + 0.15 * fbm(rng, size, beta=1.2)[..., None]
+    img[:, edge] = (np.array([0.85, 0.85, 0.82]) * wear[:, edge])
+    img[centre] = np.array([0.86, 0.70, 0.18]) * wear[centre]
+    return img
+
+
+def atlas(images: list[np.ndarray], columns: int) -> np.ndarray:
+    """Images of one size laid out row-major in a ``columns``-wide grid (float RGB)."""
+    h, w = images[0].shape[:2]
+    rows = -(-len(images) // columns)
+    out = np.zeros((rows * h, columns * w, 3), np.float32)
+    for i, img in enumerate(images):
+        r, c = divmod(i, columns)
+        out[r * h:(r + 1) * h, c * w:(c + 1) * w] = img
+    return out
+
+
 def siding(rng: np.random.Generator, wall: Color, size: int = 256) -> np.ndarray:
     """Plain painted wall with horizontal siding boards (gables, garages)."""
     img = colorize(wall, fbm(rng, size, beta=1.8), 0.12)

@@ -69,7 +69,11 @@ TERRAIN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = 
 SUN_DIRECTION = np.array([0.45, 0.35, -0.82]) / np.linalg.norm([0.45, 0.35, -0.82])
 
 ROAD_WIDTH_M = 10.0
+#: The road is drawn in segments this long, each with its own piece of the road atlas.
+ROAD_SEGMENT_M = 10.0
+ROAD_ATLAS_COLUMNS = 3
 SIDEWALK_WIDTH_M = 2.5
+SIDEWALK_PERIOD_M = 10.0
 CURB_HEIGHT_M = 0.12
 
 
@@ -181,31 +185,44 @@ def route_poses_flu(world: WorldSpec, count: int) -> list[tuple[np.ndarray, floa
     For tools and tests that need views along the route without driving the car (benchmarks,
     ORB counts, sample frames).  Position z is the ground height; add the camera mount.
     """
+    total = route_length_m(world)
+    return [route_pose_at(world, s) for s in (np.arange(count) + 0.5) / count * total]
+
+
+def route_length_m(world: WorldSpec) -> float:
+    """Length of the road legs, end to end (metres)."""
+    return float(sum(np.linalg.norm(b - a) for a, b in _legs_flu(world.legs_ned)))
+
+
+def route_pose_at(world: WorldSpec, s_m: float) -> tuple[np.ndarray, float]:
+    """Pose (ground position FLU (3,), yaw rad) ``s_m`` metres along the legs (clamped)."""
     legs = _legs_flu(world.legs_ned)
     lengths = np.array([np.linalg.norm(b - a) for a, b in legs])
     ends = np.cumsum(lengths)
-    out = []
-    for s in (np.arange(count) + 0.5) / count * ends[-1]:
-        i = int(np.searchsorted(ends, s))
-        a, b = legs[i]
-        p = a + (b - a) * (s - ends[i] + lengths[i]) / lengths[i]
-        z = float(world.ground_height_flu(np.array([p[0]]), np.array([p[1]]))[0])
-        out.append((np.array([p[0], p[1], z]), math.atan2(b[1] - a[1], b[0] - a[0])))
-    return out
+    s = float(np.clip(s_m, 0.0, ends[-1]))
+    i = min(int(np.searchsorted(ends, s)), len(legs) - 1)
+    a, b = legs[i]
+    p = a + (b - a) * (s - ends[i] + lengths[i]) / lengths[i]
+    z = float(world.ground_height_flu(np.array([p[0]]), np.array([p[1]]))[0])
+    return np.array([p[0], p[1], z]), math.atan2(b[1] - a[1], b[0] - a[0])
 
 
 def _road_texture(rng: np.random.Generator, weather: WeatherParams) -> np.ndarray:
-    """Road surface texture (float RGB, rows along the road).  Road cover plugs in HERE.
+    """Road surface atlas (float RGB, square).  Road cover plugs in HERE.
 
-    Wet/snow/leaf cover is blended in by :mod:`vslam_weather_ros.sim.road_cover` (seeded mask
-    whose covered fraction equals the level).  Its noise comes from a *spawned* generator, so
-    the world's other textures are identical in every weather.
+    3 x 3 variants of a 10 m x 20 m strip (:func:`textures.road_variant`, columns across the
+    road, rows along it); the road mesh picks a variant, half and mirror per 10 m segment
+    (:data:`ROAD_ATLAS_COLUMNS`).  Wet/snow/leaf cover is blended in by
+    :mod:`vslam_weather_ros.sim.road_cover` (seeded mask whose covered fraction of the atlas
+    equals the level).  Its noise comes from a *spawned* generator, so the world's other
+    textures are identical in every weather.
     """
     from vslam_weather_ros.sim.road_cover import apply_road_cover
     from vslam_weather_ros.sim.weather_model import weather_model
 
     cover_rng = rng.spawn(1)[0]
-    img = tx.road(rng, width_m=ROAD_WIDTH_M, length_m=20.0)
+    img = tx.atlas([tx.road_variant(rng, width_m=ROAD_WIDTH_M, length_m=2 * ROAD_SEGMENT_M)
+                    for _ in range(ROAD_ATLAS_COLUMNS ** 2)], ROAD_ATLAS_COLUMNS)
     cover = weather_model(weather).road
     if cover.active:
         img, _ = apply_road_cover(img, cover, cover_rng)
@@ -301,7 +318,7 @@ class _Builder:
 
     def geom(self, kind: str, size: Iterable[float], pos: Iterable[float], *, material: str = '',
              rgba=None, quat=None, collide: bool = False, batch: bool = True,
-             **extra) -> mujoco.MjsGeom | None:
+             uv_offset: tuple[float, float] = (0.0, 0.0), **extra) -> mujoco.MjsGeom | None:
         """Add a primitive (None when it went to the mesh batcher).
 
         Static visual boxes, cylinders and ellipsoids are merged (:mod:`static_mesh`);
@@ -309,7 +326,7 @@ class _Builder:
         """
         self._count += 1
         if batch and not collide and kind in self.BATCHABLE and not extra:
-            self._batch_primitive(kind, size, pos, material, rgba, quat)
+            self._batch_primitive(kind, size, pos, material, rgba, quat, uv_offset)
             return None
         if material:
             self._geom_materials.add(material)
@@ -327,14 +344,15 @@ class _Builder:
         g.group = 0
         return g
 
-    def _batch_primitive(self, kind: str, size, pos, material: str, rgba, quat) -> None:
+    def _batch_primitive(self, kind: str, size, pos, material: str, rgba, quat,
+                         uv_offset: tuple[float, float]) -> None:
         if not material:
             material = self._rgba_material(rgba)
         _, repeat, uniform = self._materials[material]
         size = [float(x) for x in size]
         if kind == 'box':
             self.batch.box(material, size, pos, quat, uv='metric' if uniform else 'face',
-                           repeat=repeat)
+                           repeat=repeat, offset=uv_offset)
         elif kind == 'cylinder':
             self.batch.cylinder(material, size[0], size[1], pos, quat, repeat=repeat)
         else:
@@ -428,8 +446,10 @@ class _UrbanBuilder(_Builder):
         # Its own stream: road cover may draw any number of samples without changing any
         # other texture, so two weathers differ on the road only.
         self.texture('road', _road_texture(self.rng('road'), self.weather))
-        self.material('sidewalk', self.texture('sidewalk', tx.concrete(rng, 256)),
-                      texrepeat=(0.4, 0.4), texuniform=True)
+        # 10 m of slabs per texture repeat, each strip at its own offset (SIDEWALK_PERIOD_M).
+        self.material('sidewalk', self.texture('sidewalk', tx.concrete(rng, 1024)),
+                      texrepeat=(1.0 / SIDEWALK_PERIOD_M, 1.0 / SIDEWALK_PERIOD_M),
+                      texuniform=True)
         for i, wall in enumerate(self.WALLS):
             self.material(f'facade{i}', self.texture(f'facade{i}', tx.facade(
                 rng, wall, floors=2, columns=int(rng.integers(3, 5)))))
@@ -470,24 +490,18 @@ class _UrbanBuilder(_Builder):
         """
         half = ROAD_WIDTH_M / 2.0
         roads: list[_OrientedRect] = []
-        props = _road_material(self.weather)
+        self.material('road', 'road', **_road_material(self.weather))
+        rng = self.rng('road layout')
         for i, (a, b) in enumerate(self._road_segments()):
             length = float(np.linalg.norm(b - a)) + ROAD_WIDTH_M
             heading = math.atan2(b[1] - a[1], b[0] - a[0])
             centre = (a + b) / 2.0
             roads.append(_OrientedRect(centre, heading, length / 2.0, half))
-            # Texture rows run along the road: the box's long axis must be its local y.  Each
-            # leg has its own material so the 20 m texture repeats a whole number of times.
-            material = self.material(f'road_leg{i}', 'road', texrepeat=(1.0, length / 20.0),
-                                     **props)
             # Legs overlap at the corners: each sits 3 mm above the previous (no z-fighting).
-            top = 0.02 + 0.003 * i
-            g = self.geom('box', (half, length / 2.0, top / 2.0),
-                          (centre[0], centre[1], top / 2.0), material=material,
-                          quat=_yaw_quat(heading - math.pi / 2.0), batch=False)
-            g.name = f'road{i}'
+            self.road_strip(rng, centre, heading, length, 0.02 + 0.003 * i)
             self.occupied.add(roads[-1].bounds())
         side_w = SIDEWALK_WIDTH_M
+        layout = self.rng('sidewalk layout')
         for own, (a, b) in enumerate(self._road_segments()):
             length = float(np.linalg.norm(b - a))
             u = (b - a) / length
@@ -509,8 +523,47 @@ class _UrbanBuilder(_Builder):
                     strip = _OrientedRect(c, heading, (s1 - s0) / 2.0, side_w / 2.0)
                     self.geom('box', (strip.half_long, strip.half_wide, CURB_HEIGHT_M / 2.0),
                               (c[0], c[1], CURB_HEIGHT_M / 2.0), material='sidewalk',
-                              quat=_yaw_quat(heading))
+                              quat=_yaw_quat(heading),
+                              uv_offset=tuple(layout.uniform(0.0, 1.0, 2)))
                     self.occupied.add(strip.bounds())
+
+    def road_strip(self, rng: np.random.Generator, centre: np.ndarray, heading: float,
+                   length: float, top: float) -> None:
+        """One leg's road surface: 10 m segments, each a random atlas variant, half and mirror.
+
+        No piece of the texture repeats at a fixed period along the road (the 20 m texture
+        repeat made ORB-SLAM3 close false loops); the dash rhythm (10 m) is kept because
+        dashes are symmetric inside each 10 m (see :func:`textures.road_variant`).
+        """
+        along = np.array([math.cos(heading), math.sin(heading)])
+        across = np.array([-along[1], along[0]])
+        start = centre - along * length / 2.0
+        cell = 1.0 / ROAD_ATLAS_COLUMNS
+        half_w = ROAD_WIDTH_M / 2.0
+        faces = np.array([[0, 1, 2], [0, 2, 3]])
+        normals = np.tile([0.0, 0.0, 1.0], (4, 1))
+        for s0 in np.arange(0.0, length, ROAD_SEGMENT_M):
+            s1 = min(s0 + ROAD_SEGMENT_M, length)
+            variant = int(rng.integers(ROAD_ATLAS_COLUMNS ** 2))
+            row, col = divmod(variant, ROAD_ATLAS_COLUMNS)
+            half = int(rng.integers(2))
+            mirror, reverse = rng.integers(2, size=2)
+            # Texture v runs along the road: 0..1 of a variant is 2 segments.
+            v0 = (row + (half + (s0 % ROAD_SEGMENT_M) / ROAD_SEGMENT_M) / 2.0) * cell
+            v1 = v0 + (s1 - s0) / ROAD_SEGMENT_M / 2.0 * cell
+            if reverse:
+                top_v = (row + (half + 1) / 2.0) * cell
+                v0, v1 = top_v - (v0 - (row + half / 2.0) * cell), \
+                    top_v - (v1 - (row + half / 2.0) * cell)
+            u_right, u_left = col * cell, (col + 1) * cell
+            if mirror:
+                u_right, u_left = u_left, u_right
+            p0, p1 = start + along * s0, start + along * s1
+            corners = [p0 - across * half_w, p1 - across * half_w, p1 + across * half_w,
+                       p0 + across * half_w]
+            verts = np.array([[c[0], c[1], top] for c in corners])
+            uvs = np.array([[u_right, v0], [u_right, v1], [u_left, v1], [u_left, v0]])
+            self.batch.triangles('road', verts, normals, uvs, faces)
 
     def _road_segments(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The legs as paved: a last leg that runs back onto the first ends where it begins.

@@ -152,7 +152,7 @@ class StaticBatcher:
 
     def triangles(self, material: str, verts: np.ndarray, normals: np.ndarray,
                   uvs: np.ndarray, faces: np.ndarray) -> None:
-        """Add ready-made world-frame triangles (road strips, decals) as one primitive."""
+        """Add ready-made world-frame triangles as one primitive: road strips, decals."""
         verts = np.asarray(verts, float)
         centre = (verts.min(0) + verts.max(0)) / 2.0
         radius = float(np.linalg.norm(verts - centre, axis=1).max())

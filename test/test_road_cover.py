@@ -85,7 +85,7 @@ def test_built_world_road_cover_and_other_textures_untouched() -> None:
     road_wet = _texture(wet, 'road').astype(np.float32) / 255.0
     measured = _measured('wet', road_clear, road_wet)
     assert abs(measured - 0.5) <= 0.05, measured
-    for name in ('grass', 'sidewalk', 'facade0'):
+    for name in ('grass', 'sidewalk', 'house_atlas'):
         assert np.array_equal(_texture(clear, name), _texture(wet, name)), name
     mat_clear = clear.material('road')
     mat_wet = wet.material('road')

@@ -89,6 +89,7 @@ class StaticBatcher:
         #: Centres of the primitives added, per material (what the world contains, however
         #: it is drawn).
         self.placed: dict[str, list[np.ndarray]] = {}
+        self._aliases: dict[str, tuple[str, np.ndarray]] = {}
         self._unit_cyl = _unit_cylinder(slices)
         self._unit_sphere = _unit_sphere(slices, stacks)
 
@@ -159,8 +160,21 @@ class StaticBatcher:
         self._add(material, verts - centre, np.asarray(normals, float), np.asarray(uvs, float),
                   np.asarray(faces, int), centre, None, radius)
 
+    def alias(self, material: str, atlas_material: str, rect: tuple) -> None:
+        """Draw ``material``'s primitives with ``atlas_material``, texture in ``rect``.
+
+        ``rect`` (u0, v0, u1, v1) is where the material's image lies in the atlas; the
+        primitive's own 0..1 texture coordinates are mapped into it.  Primitives are still
+        counted under ``material`` in :attr:`placed`.
+        """
+        self._aliases[material] = (atlas_material, np.asarray(rect, float))
+
     def _add(self, material: str, v: np.ndarray, n: np.ndarray, uv: np.ndarray, f: np.ndarray,
              pos, quat, radius: float) -> None:
+        self.placed.setdefault(material, []).append(np.asarray(pos, float))
+        if material in self._aliases:
+            material, rect = self._aliases[material]
+            uv = rect[:2] + uv * (rect[2:] - rect[:2])
         pos = np.asarray(pos, float)
         if quat is not None:
             rot = quat_to_matrix(quat)
@@ -171,7 +185,6 @@ class StaticBatcher:
         key = (material, int(math.floor(pos[0] / self.chunk_m)),
                int(math.floor(pos[1] / self.chunk_m)), detail)
         self._batches.setdefault(key, _Batch()).add(v, n, uv, f)
-        self.placed.setdefault(material, []).append(pos)
 
     # Output ----------------------------------------------------------------------------------
     def emit(self, spec: mujoco.MjSpec, body: mujoco.MjsBody, prefix: str = 'static') -> int:

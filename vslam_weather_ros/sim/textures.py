@@ -137,13 +137,13 @@ def road_variant(rng: np.random.Generator, *, size: int = 512, width_m: float = 
     u = (np.arange(size) + 0.5) / px_u - width_m / 2.0
     v = (np.arange(size) + 0.5) / px_v
     # Repair patches: darker or lighter rectangles of fresher asphalt.
-    fresh = asphalt(rng, size) * 0.8
+    fresh = asphalt(rng, size) * 0.9
     for _ in range(int(rng.integers(1, 4))):
         h = int(rng.uniform(0.8, 4.0) * px_v)
         w = int(rng.uniform(0.8, 3.5) * px_u)
         y0 = int(rng.integers(0, size - h))
         x0 = int(rng.integers(0, size - w))
-        img[y0:y0 + h, x0:x0 + w] = fresh[y0:y0 + h, x0:x0 + w] * rng.uniform(0.85, 1.25)
+        img[y0:y0 + h, x0:x0 + w] = fresh[y0:y0 + h, x0:x0 + w] * rng.uniform(0.88, 1.15)
     # Cracks: thin dark random walks.
     for _ in range(int(rng.integers(3, 8))):
         y, x = rng.uniform(0, size, 2)
@@ -187,6 +187,44 @@ def atlas(images: list[np.ndarray], columns: int) -> np.ndarray:
         r, c = divmod(i, columns)
         out[r * h:(r + 1) * h, c * w:(c + 1) * w] = img
     return out
+
+
+Rect = tuple[float, float, float, float]
+
+
+def pack_atlas(images: dict[str, np.ndarray], width: int = 2048,
+               gutter: int = 4) -> tuple[np.ndarray, dict[str, Rect]]:
+    """Shelf-pack float RGB images into one atlas; returns it and each image's (u0, v0, u1, v1).
+
+    Each image gets a ``gutter`` of its own edge texels around it, so mip-mapping blends a
+    little of itself rather than of its neighbour at its border.  Insertion order and sizes
+    alone decide the layout (deterministic).
+    """
+    placed = {}
+    x = y = row_h = 0
+    for name, img in sorted(images.items(), key=lambda kv: (-kv[1].shape[0], kv[0])):
+        h, w = img.shape[0] + 2 * gutter, img.shape[1] + 2 * gutter
+        if x + w > width:
+            x, y, row_h = 0, y + row_h, 0
+        placed[name] = (x, y)
+        x += w
+        row_h = max(row_h, h)
+    height = y + row_h
+    out = np.zeros((height, width, 3), np.float32)
+    rects = {}
+    for name, (x, y) in placed.items():
+        img = images[name]
+        h, w = img.shape[:2]
+        out[y:y + h + 2 * gutter, x:x + w + 2 * gutter] = np.pad(
+            img, ((gutter, gutter), (gutter, gutter), (0, 0)), mode='edge')
+        x0, y0 = x + gutter, y + gutter
+        rects[name] = (x0 / width, y0 / height, (x0 + w) / width, (y0 + h) / height)
+    return out, rects
+
+
+def solid(color: Color, size: int = 8) -> np.ndarray:
+    """A plain colour swatch (for atlases: plain-coloured parts share a textured material)."""
+    return np.tile(np.asarray(color, np.float32), (size, size, 1))
 
 
 def siding(rng: np.random.Generator, wall: Color, size: int = 256) -> np.ndarray:

@@ -292,6 +292,21 @@ class _Builder:
         self._materials[name] = (mat, tuple(texrepeat), bool(texuniform))
         return name
 
+    def atlas_material(self, name: str, items: dict[str, tuple[np.ndarray, tuple[int, int]]],
+                       **props) -> None:
+        """One textured material for many small ones (draw calls: :mod:`static_mesh`).
+
+        ``items`` maps each member material name to (float RGB image, (repeat across,
+        repeat along)); the image is tiled by its repeat before packing, so a primitive's
+        0..1 texture coordinates show it as often as the member's texrepeat did.
+        """
+        tiled = {k: np.tile(img, (rep[1], rep[0], 1)) for k, (img, rep) in items.items()}
+        img, rects = tx.pack_atlas(tiled)
+        self.material(name, self.texture(name, img), **props)
+        for member, rect in rects.items():
+            self._materials[member] = (self._materials[name][0], (1.0, 1.0), False)
+            self.batch.alias(member, name, rect)
+
     def _rgba_material(self, rgba) -> str:
         """A material for a plain-coloured primitive (MuJoCo's defaults for geom colours)."""
         name = 'rgba_' + '_'.join(f'{int(round(c * 100)):03d}' for c in rgba)
@@ -305,7 +320,7 @@ class _Builder:
         Their materials get ``texrepeat`` 1 (the repeat is baked into the texture
         coordinates); a material may not also dress an ordinary geom.
         """
-        used = set(self.batch.placed)
+        used = {self.batch._aliases.get(k, (k,))[0] for k in self.batch.placed}
         shared = used & self._geom_materials
         if shared:
             raise SceneError(f'materials {sorted(shared)} used by meshes and by plain geoms')
@@ -420,6 +435,9 @@ class _UrbanBuilder(_Builder):
     WALLS = ((0.86, 0.82, 0.72), (0.78, 0.80, 0.82), (0.88, 0.76, 0.62), (0.70, 0.74, 0.66),
              (0.92, 0.90, 0.86), (0.74, 0.62, 0.54), (0.66, 0.72, 0.80))
     ROOFS = ((0.55, 0.22, 0.18), (0.30, 0.30, 0.32), (0.42, 0.30, 0.22), (0.25, 0.32, 0.40))
+    FACADE_VARIANTS = 2
+    SIGN_COLORS = {'sign_red': (0.75, 0.08, 0.08), 'sign_white': (0.95, 0.95, 0.95),
+                   'sign_black': (0.05, 0.05, 0.05), 'sign_yellow': (0.9, 0.75, 0.1)}
     CAR_COLORS = ((0.7, 0.1, 0.1), (0.1, 0.2, 0.6), (0.85, 0.85, 0.85), (0.1, 0.1, 0.1),
                   (0.5, 0.5, 0.55), (0.2, 0.45, 0.25), (0.8, 0.6, 0.1))
 
@@ -450,32 +468,41 @@ class _UrbanBuilder(_Builder):
         self.material('sidewalk', self.texture('sidewalk', tx.concrete(rng, 1024)),
                       texrepeat=(1.0 / SIDEWALK_PERIOD_M, 1.0 / SIDEWALK_PERIOD_M),
                       texuniform=True)
+        # Walls, doors, chimneys, wheels: one atlas (face-mapped, matte).  Two facade
+        # variants per wall colour and storey count: no house is a stamped copy of another.
+        houses = {}
         for i, wall in enumerate(self.WALLS):
-            self.material(f'facade{i}', self.texture(f'facade{i}', tx.facade(
-                rng, wall, floors=2, columns=int(rng.integers(3, 5)))))
-            self.material(f'bungalow{i}', self.texture(f'bungalow{i}', tx.facade(
-                rng, wall, floors=1, columns=int(rng.integers(3, 5)))))
-            self.material(f'gable{i}', self.texture(f'gable{i}', tx.siding(rng, wall)))
+            for k in range(self.FACADE_VARIANTS):
+                houses[f'facade{i * self.FACADE_VARIANTS + k}'] = (tx.facade(
+                    rng, wall, floors=2, columns=int(rng.integers(3, 5))), (1, 1))
+                houses[f'bungalow{i * self.FACADE_VARIANTS + k}'] = (tx.facade(
+                    rng, wall, floors=1, columns=int(rng.integers(3, 5))), (1, 1))
+            houses[f'gable{i}'] = (tx.siding(rng, wall), (1, 1))
+        houses['door'] = (tx.solid((0.35, 0.22, 0.14)), (1, 1))
+        houses['chimney'] = (tx.solid((0.5, 0.25, 0.2)), (1, 1))
+        houses['tire'] = (tx.solid((0.06, 0.06, 0.06)), (1, 1))
+        self.atlas_material('house_atlas', houses)
         # Soft contact shadows (the sun casts none: shadow maps cost more than a frame on the
         # CPU).  Transparent geoms write no depth, so the ground truth stays the ground.
         self.material('shadow', rgba=(0.0, 0.0, 0.0, 0.32), specular=0.0)
         for i, roof in enumerate(self.ROOFS):
             self.material(f'roof{i}', self.texture(f'roof{i}', tx.roof_tiles(rng, roof)),
                           texrepeat=(0.5, 0.5), texuniform=True)
-        self.material('bark', self.texture('bark', tx.bark(rng)), texrepeat=(1, 2))
+        vegetation = {'bark': (tx.bark(rng), (1, 2))}
         for i, leaf in enumerate(((0.20, 0.38, 0.14), (0.28, 0.42, 0.16), (0.16, 0.30, 0.14))):
-            self.material(f'leaf{i}', self.texture(f'leaf{i}', tx.foliage(rng, leaf)),
-                          texrepeat=(2, 2))
-        self.material('needle', self.texture('needle', tx.foliage(rng, (0.10, 0.22, 0.12))),
-                      texrepeat=(2, 4))
+            vegetation[f'leaf{i}'] = (tx.foliage(rng, leaf), (2, 2))
+        vegetation['needle'] = (tx.foliage(rng, (0.10, 0.22, 0.12)), (2, 4))
+        self.atlas_material('vegetation_atlas', vegetation)
         self.material('fence', self.texture('fence', tx.wood_fence(rng)), texrepeat=(0.3, 1.0),
                       texuniform=True)
-        self.material('metal', rgba=(0.45, 0.46, 0.48, 1), specular=0.4, shininess=0.5)
-        self.material('door', rgba=(0.35, 0.22, 0.14, 1))
-        self.material('glass', rgba=(0.15, 0.2, 0.26, 1), specular=0.6, shininess=0.8)
-        self.material('tire', rgba=(0.06, 0.06, 0.06, 1))
+        # Shiny plain colours (car paint, glass, metal, sign faces): one atlas.
+        shiny = {'metal': (tx.solid((0.45, 0.46, 0.48)), (1, 1)),
+                 'glass': (tx.solid((0.15, 0.2, 0.26)), (1, 1))}
         for i, color in enumerate(self.CAR_COLORS):
-            self.material(f'paint{i}', rgba=color + (1.0,), specular=0.5, shininess=0.6)
+            shiny[f'paint{i}'] = (tx.solid(color), (1, 1))
+        for name, color in self.SIGN_COLORS.items():
+            shiny[name] = (tx.solid(color), (1, 1))
+        self.atlas_material('shiny_atlas', shiny, specular=0.5, shininess=0.6)
 
     def ground(self) -> None:
         self.geom('plane', (400.0, 400.0, 20.0), (0.0, -60.0, 0.0), material='grass',
@@ -620,7 +647,8 @@ class _UrbanBuilder(_Builder):
             self.occupied.add(foot)
             count += 1
             colour = int(rng.integers(len(self.WALLS)))
-            facade = f'bungalow{colour}' if bungalow else f'facade{colour}'
+            variant = colour * self.FACADE_VARIANTS + int(rng.integers(self.FACADE_VARIANTS))
+            facade = f'bungalow{variant}' if bungalow else f'facade{variant}'
             roof = f'roof{int(rng.integers(len(self.ROOFS)))}'
             q = _yaw_quat(yaw)
             # Local house frame: x towards the road (front), y along the road.
@@ -655,7 +683,7 @@ class _UrbanBuilder(_Builder):
             if rng.uniform() < 0.5:
                 cx = c + np.array([-math.sin(yaw), math.cos(yaw)]) * (w / 2 - 1.5)
                 self.geom('box', (0.5, 0.5, 1.2), (cx[0], cx[1], wall_h + rise * 0.8),
-                          rgba=(0.5, 0.25, 0.2, 1), quat=q)
+                          material='chimney', quat=q)
             # Fence along the back of the lot.
             back = c - np.array([math.cos(yaw), math.sin(yaw)]) * (depth / 2 + rng.uniform(4, 8))
             self.geom('box', (0.05, w / 2 + 3.0, 0.7), (back[0], back[1], 0.7),
@@ -739,17 +767,17 @@ class _UrbanBuilder(_Builder):
         kind = int(rng.integers(3))
         face = _quat_mul(_yaw_quat(yaw), [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0])
         if kind == 0:      # stop sign: red octagon-ish disc
-            self.geom('cylinder', (0.38, 0.02, 0), (c[0], c[1], 2.6), rgba=(0.75, 0.08, 0.08, 1),
+            self.geom('cylinder', (0.38, 0.02, 0), (c[0], c[1], 2.6), material='sign_red',
                       quat=face)
         elif kind == 1:    # speed limit: white plate with black frame
-            self.geom('box', (0.03, 0.3, 0.4), (c[0], c[1], 2.6), rgba=(0.95, 0.95, 0.95, 1),
+            self.geom('box', (0.03, 0.3, 0.4), (c[0], c[1], 2.6), material='sign_white',
                       quat=_yaw_quat(yaw))
-            self.geom('box', (0.02, 0.33, 0.43), (c[0], c[1], 2.6), rgba=(0.05, 0.05, 0.05, 1),
+            self.geom('box', (0.02, 0.33, 0.43), (c[0], c[1], 2.6), material='sign_black',
                       quat=_yaw_quat(yaw))
         else:              # warning diamond: yellow
             diamond = _quat_mul(_yaw_quat(yaw),
                                 [math.cos(math.pi / 8), math.sin(math.pi / 8), 0.0, 0.0])
-            self.geom('box', (0.03, 0.32, 0.32), (c[0], c[1], 2.6), rgba=(0.9, 0.75, 0.1, 1),
+            self.geom('box', (0.03, 0.32, 0.32), (c[0], c[1], 2.6), material='sign_yellow',
                       quat=diamond)
 
     def forest_ring(self) -> None:

@@ -436,6 +436,10 @@ class _UrbanBuilder(_Builder):
              (0.92, 0.90, 0.86), (0.74, 0.62, 0.54), (0.66, 0.72, 0.80))
     ROOFS = ((0.55, 0.22, 0.18), (0.30, 0.30, 0.32), (0.42, 0.30, 0.22), (0.25, 0.32, 0.40))
     FACADE_VARIANTS = 2
+    GRASS_TILE_M = 160.0
+    GRASS_CELL_M = 4.0
+    GRASS_REGION_M = 20.0
+    GRASS_PERIOD_M = 8.0
     SIGN_COLORS = {'sign_red': (0.75, 0.08, 0.08), 'sign_white': (0.95, 0.95, 0.95),
                    'sign_black': (0.05, 0.05, 0.05), 'sign_yellow': (0.9, 0.75, 0.1)}
     CAR_COLORS = ((0.7, 0.1, 0.1), (0.1, 0.2, 0.6), (0.85, 0.85, 0.85), (0.1, 0.1, 0.1),
@@ -461,6 +465,9 @@ class _UrbanBuilder(_Builder):
         rng = self.rng('materials')
         self.material('grass', self.texture('grass', tx.grass(rng, 512)), texrepeat=(0.25, 0.25),
                       texuniform=True)
+        # The drawn lawn: 8 m of grass per repeat, under per-region rotations and offsets
+        # (ground_mesh).  One texture: each further variant would be a draw call per tile.
+        self.material('lawn', self.texture('lawn', tx.grass(rng, 1024)))
         # Its own stream: road cover may draw any number of samples without changing any
         # other texture, so two weathers differ on the road only.
         self.texture('road', _road_texture(self.rng('road'), self.weather))
@@ -505,8 +512,45 @@ class _UrbanBuilder(_Builder):
         self.atlas_material('shiny_atlas', shiny, specular=0.5, shininess=0.6)
 
     def ground(self) -> None:
-        self.geom('plane', (400.0, 400.0, 20.0), (0.0, -60.0, 0.0), material='grass',
-                  collide=True).name = 'ground'
+        """The collision plane (hidden, group 3) and the lawn drawn as region-textured meshes.
+
+        A plane can only repeat one texture at one period; the mesh tiles near the route
+        carry per-region grass variants, rotations and offsets (:mod:`ground_mesh`), the far
+        ones one region each (two triangles).
+        """
+        plane = self.geom('plane', (400.0, 400.0, 20.0), (0.0, -60.0, 0.0), material='grass',
+                          collide=True)
+        plane.name = 'ground'
+        plane.group = 3
+        regions = Regions.draw(self.rng('grass regions'), (-400.0, -460.0), (400.0, 340.0),
+                               self.GRASS_REGION_M, 1)
+        tile = self.GRASS_TILE_M
+        far = []
+        for r in range(int(800 / tile)):
+            for c in range(int(800 / tile)):
+                x0, y0 = -400.0 + c * tile, -460.0 + r * tile
+                gx, gy = np.meshgrid(np.linspace(x0, x0 + tile, 9), np.linspace(y0, y0 + tile, 9))
+                near = float(_distance_to_legs(gx, gy, self.legs).min()) < 60.0
+                n = int(tile / self.GRASS_CELL_M) + 1 if near else 2
+                xs = np.linspace(x0, x0 + tile, n)
+                ys = np.linspace(y0, y0 + tile, n)
+                normals = np.zeros((n, n, 3))
+                normals[..., 2] = 1.0
+                parts = tile_parts(xs, ys, np.zeros((n, n)), normals,
+                                   regions if near else None, self.GRASS_PERIOD_M)
+                if not near:
+                    far.extend(parts)
+                    continue
+                for part in parts:
+                    add_mesh_geom(self.spec, self.body, f'lawn_{r}_{c}', 'lawn', part.verts,
+                                  part.normals, part.uvs, part.faces)
+        # Far from the route the lawn is two triangles a tile: one mesh for all of them.
+        offsets = np.cumsum([0] + [len(p.verts) for p in far[:-1]])
+        add_mesh_geom(self.spec, self.body, 'lawn_far', 'lawn',
+                      np.concatenate([p.verts for p in far]),
+                      np.concatenate([p.normals for p in far]),
+                      np.concatenate([p.uvs for p in far]),
+                      np.concatenate([p.faces + o for p, o in zip(far, offsets)]))
 
     def roads(self) -> None:
         """Road boxes along each leg (any heading), plus curbed sidewalks cut where roads meet.

@@ -50,6 +50,12 @@ LOD_SUFFIX = '__lod'
 LOD_SWITCH_NUMERIC = 'lod_switch_m'
 
 
+#: Geom group of the ground (terrain tiles, lawn): drawn after everything else in view, as
+#: the unbounded plane was, so the early depth test skips the ground hidden under roads,
+#: houses and rocks.  Renderers show groups 0-2 by default, so it stays visible everywhere.
+GROUND_GROUP = 1
+
+
 def lod_name(base: str, level: int) -> str:
     return f'{base}{LOD_SUFFIX}{level}'
 
@@ -78,12 +84,15 @@ class FrustumCuller:
     """Drops scene geoms outside a pinhole camera's frustum or smaller than ``min_px``.
 
     Geoms without a model bounding radius (planes, decor) are always kept.  With ``lod``
-    (see :func:`lod_ranges`), model geoms are also switched by camera distance.
+    (see :func:`lod_ranges`), model geoms are also switched by camera distance.  With
+    ``draw_last`` (bool per model geom, e.g. ``model.geom_group == GROUND_GROUP``) those geoms
+    are drawn after all others, each set front to back.
     """
 
     def __init__(self, scene: mujoco.MjvScene, *, width: int, height: int, fx: float,
                  fy: float, far_m: float, min_px: float = 2.0,
-                 lod: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                 lod: tuple[np.ndarray, np.ndarray] | None = None,
+                 draw_last: np.ndarray | None = None) -> None:
         self._scene = scene
         self._geoms, self._raw = scene_geom_view(scene)
         self._tan_x = (width / 2.0) / fx
@@ -94,6 +103,8 @@ class FrustumCuller:
         self._far = far_m
         self._min_px = min_px
         self._lod = lod
+        #: Per model geom: True for ground geoms, ordered after all others (GROUND_GROUP).
+        self._draw_last = draw_last
         self.front_to_back = True
         #: False keeps every geom in view (LOD switching and ordering still apply).
         self.frustum = True
@@ -141,7 +152,13 @@ class FrustumCuller:
             # Near geoms first, unbounded ones (ground plane) last: the rasteriser's early
             # depth test then skips shading most of the overdrawn pixels.
             key = np.where(rb[idx] > 0.0, dist[idx] - rb[idx], np.inf)
-            idx = idx[np.argsort(key, kind='stable')]
+            if self._draw_last is not None:
+                sub = g[idx]
+                model = sub['objtype'] == int(mujoco.mjtObj.mjOBJ_GEOM)
+                last = model & self._draw_last[np.where(model, sub['objid'], 0)]
+                idx = idx[np.lexsort((key, last))]
+            else:
+                idx = idx[np.argsort(key, kind='stable')]
         self._raw[:kept] = self._raw[idx]
         self._scene.ngeom = kept
         return n - kept

@@ -30,7 +30,7 @@ import numpy as np
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.frames import matrix_to_quat
-from vslam_weather_ros.sim.culling import FrustumCuller, lod_ranges
+from vslam_weather_ros.sim.culling import FrustumCuller, GROUND_GROUP, lod_ranges
 from vslam_weather_ros.sim.world import SKY_FRACTION_OF_FAR, SKY_NUMERIC
 
 DEFAULT_CAMERAS: tuple[str, str] = ('left_camera', 'right_camera')
@@ -245,7 +245,8 @@ class StereoRenderer:
             self._cams.append(cam)
         self._culler = FrustumCuller(self._scene, width=self.width, height=self.height,
                                      fx=rig.fx, fy=rig.fy, far_m=self.sky_depth_m,
-                                     min_px=min_px, lod=lod_ranges(model))
+                                     min_px=min_px, lod=lod_ranges(model),
+                                     draw_last=model.geom_group == GROUND_GROUP)
         self._culler.frustum = cull
         # Raw (bottom-up) readback buffers, reused every frame.
         self._raw_rgb = np.zeros((self.height, self.width, 3), np.uint8)

@@ -204,7 +204,7 @@ class StaticBatcher:
 
 def add_mesh_geom(spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, material: str,
                   verts: np.ndarray, normals: np.ndarray, uvs: np.ndarray,
-                  faces: np.ndarray) -> mujoco.MjsGeom:
+                  faces: np.ndarray, group: int = 0) -> mujoco.MjsGeom:
     """Add a visual-only mesh asset + geom (vertices stored relative to their box centre).
 
     Float32 vertices near the origin keep millimetres at 300 m; the geom sits at the centre.
@@ -221,7 +221,7 @@ def add_mesh_geom(spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, material
                       material=material, name=name)
     g.contype = 0
     g.conaffinity = 0
-    g.group = 0
+    g.group = group
     return g
 
 

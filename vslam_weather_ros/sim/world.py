@@ -25,7 +25,7 @@ import numpy as np
 
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import textures as tx
-from vslam_weather_ros.sim.culling import lod_name, LOD_SWITCH_NUMERIC
+from vslam_weather_ros.sim.culling import GROUND_GROUP, lod_name, LOD_SWITCH_NUMERIC
 from vslam_weather_ros.sim.ground_mesh import grid_normals, Regions, tile_parts
 from vslam_weather_ros.sim.static_mesh import add_mesh_geom, StaticBatcher
 from vslam_weather_ros.weather import WeatherParams
@@ -543,14 +543,14 @@ class _UrbanBuilder(_Builder):
                     continue
                 for part in parts:
                     add_mesh_geom(self.spec, self.body, f'lawn_{r}_{c}', 'lawn', part.verts,
-                                  part.normals, part.uvs, part.faces)
+                                  part.normals, part.uvs, part.faces, GROUND_GROUP)
         # Far from the route the lawn is two triangles a tile: one mesh for all of them.
         offsets = np.cumsum([0] + [len(p.verts) for p in far[:-1]])
         add_mesh_geom(self.spec, self.body, 'lawn_far', 'lawn',
                       np.concatenate([p.verts for p in far]),
                       np.concatenate([p.normals for p in far]),
                       np.concatenate([p.uvs for p in far]),
-                      np.concatenate([p.faces + o for p, o in zip(far, offsets)]))
+                      np.concatenate([p.faces + o for p, o in zip(far, offsets)]), GROUND_GROUP)
 
     def roads(self) -> None:
         """Road boxes along each leg (any heading), plus curbed sidewalks cut where roads meet.
@@ -1132,14 +1132,15 @@ class _TerrainBuilder(_Builder):
                         add_mesh_geom(self.spec, self.body,
                                       lod_name(f'ground_{r}_{c}_v{part.variant}', level),
                                       f'ground{part.variant}', part.verts, part.normals,
-                                      part.uvs, part.faces)
+                                      part.uvs, part.faces, GROUND_GROUP)
         for (r, c), parts in sorted(mountains.items()):
             offsets = np.cumsum([0] + [len(p.verts) for p in parts[:-1]])
             add_mesh_geom(self.spec, self.body, f'mountain_{r}_{c}', 'mountain',
                           np.concatenate([p.verts for p in parts]),
                           np.concatenate([p.normals for p in parts]),
                           np.concatenate([p.uvs for p in parts]),
-                          np.concatenate([p.faces + o for p, o in zip(parts, offsets)]))
+                          np.concatenate([p.faces + o for p, o in zip(parts, offsets)]),
+                          GROUND_GROUP)
 
     def props(self) -> None:
         """Rocks and a few trees, kept off the drivable corridor."""

@@ -437,7 +437,7 @@ class _UrbanBuilder(_Builder):
     ROOFS = ((0.55, 0.22, 0.18), (0.30, 0.30, 0.32), (0.42, 0.30, 0.22), (0.25, 0.32, 0.40))
     FACADE_VARIANTS = 2
     GRASS_TILE_M = 160.0
-    GRASS_CELL_M = 4.0
+    GRASS_CELL_M = 8.0
     GRASS_REGION_M = 20.0
     GRASS_PERIOD_M = 8.0
     SIGN_COLORS = {'sign_red': (0.75, 0.08, 0.08), 'sign_white': (0.95, 0.95, 0.95),

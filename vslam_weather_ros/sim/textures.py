@@ -307,22 +307,11 @@ def rock(rng: np.random.Generator, size: int = 256) -> np.ndarray:
 def terrain_ground(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
     """Rough-terrain ground: grass fields with soil patches and rock outcrops.
 
-    Made at 1024 px and repeated every ~24 m on the heightfield: ~2.3 cm per texel, so the
-    ground near the car stays sharp (ORB features) while mip-mapping calms the distance.
+    Made at 1024 px and repeated every ~22.5 m: ~2.2 cm per texel, so the ground near the car
+    stays sharp (ORB features) while mip-mapping calms the distance.  The same bytes as the
+    first of :func:`terrain_ground_variants` (same draws, same order).
     """
-    g = grass(rng, size)
-    s = soil(rng, size)
-    r = rock(rng, size)
-    soil_mask = smoothstep(0.55, 0.68, fbm(rng, size, beta=2.3))
-    rock_mask = smoothstep(0.7, 0.8, fbm(rng, size, beta=2.5))
-    img = mix(mix(g, s, soil_mask), r, rock_mask)
-    # Muted, uneven field colour (sun-bleached and darker damp patches).
-    dry = colorize((0.46, 0.44, 0.28), fbm(rng, size, beta=2.2), 0.25)
-    img = mix(img, dry, 0.45 * smoothstep(0.35, 0.75, fbm(rng, size, beta=2.8)))
-    # Tufts and grain: small dark/bright clumps give the near ground its fine detail.
-    img *= 1.0 + 0.25 * speckle(rng, size, 0.02)[..., None]
-    img *= 1.0 + 0.22 * (2.0 * fbm(rng, size, beta=0.3)[..., None] - 1.0)
-    return img
+    return terrain_ground_variants(rng, size, 1)[0]
 
 
 def terrain_ground_variants(rng: np.random.Generator, size: int = 1024,

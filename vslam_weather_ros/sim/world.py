@@ -671,6 +671,9 @@ class _UrbanBuilder(_Builder):
 
     def houses(self) -> None:
         rng = self.rng('houses')
+        # Texture offsets of roofs and fences from their own stream (the layout's stays put):
+        # no two roofs or fences show the same texels at the same place.
+        shift = self.rng('house texture offsets')
         count = 0
         for p, normal, yaw, _ in self._frontage(21.0):
             if rng.uniform() < 0.12:
@@ -706,7 +709,8 @@ class _UrbanBuilder(_Builder):
                 tilt = [math.cos(s * pitch / 2), 0.0, math.sin(s * pitch / 2), 0.0]
                 self.geom('box', (slab / 2, w / 2 + 0.4, 0.12),
                           (c[0] + off[0], c[1] + off[1], wall_h + rise / 2),
-                          material=roof, quat=_quat_mul(q, tilt))
+                          material=roof, quat=_quat_mul(q, tilt),
+                          uv_offset=tuple(shift.uniform(0.0, 1.0, 2)))
             # Gable fill under the roof: two stepped boxes that stay inside the roof triangle
             # (at half-width a the roof is rise * (1 - 2a / depth) above the eaves).
             for frac_lo, frac_hi, half_w in ((0.0, 0.48, depth / 4), (0.48, 0.72, depth / 8)):
@@ -731,7 +735,7 @@ class _UrbanBuilder(_Builder):
             # Fence along the back of the lot.
             back = c - np.array([math.cos(yaw), math.sin(yaw)]) * (depth / 2 + rng.uniform(4, 8))
             self.geom('box', (0.05, w / 2 + 3.0, 0.7), (back[0], back[1], 0.7),
-                      material='fence', quat=q)
+                      material='fence', quat=q, uv_offset=tuple(shift.uniform(0.0, 1.0, 2)))
             # A garden tree beside most houses.
             if rng.uniform() < 0.6:
                 t = c + np.array([-math.sin(yaw), math.cos(yaw)]) * (w / 2 + 3.0) + \

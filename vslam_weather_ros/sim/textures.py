@@ -111,6 +111,122 @@ def road(rng: np.random.Generator, *, size: int = 512, width_m: float = 10.0,
     return img
 
 
+def _stamp_ellipse(img: np.ndarray, cy: float, cx: float, ry: float, rx: float,
+                   value: np.ndarray, weight: float = 1.0) -> None:
+    """Blend ``value`` (RGB) into ``img`` inside an axis-aligned ellipse (pixels)."""
+    h, w = img.shape[:2]
+    y0, y1 = max(int(cy - ry) - 1, 0), min(int(cy + ry) + 2, h)
+    x0, x1 = max(int(cx - rx) - 1, 0), min(int(cx + rx) + 2, w)
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    inside = ((yy - cy) / ry) ** 2 + ((xx - cx) / rx) ** 2 <= 1.0
+    region = img[y0:y1, x0:x1]
+    region[inside] = region[inside] * (1.0 - weight) + value * weight
+
+
+def road_variant(rng: np.random.Generator, *, size: int = 512, width_m: float = 10.0,
+                 length_m: float = 20.0) -> np.ndarray:
+    """One road strip variant: :func:`road` plus its own repairs, cracks, tyre marks, manhole.
+
+    The centre dashes sit symmetrically in every 10 m (``|v mod 10 - 5| < 2``), so a strip
+    reversed along the road keeps the dash rhythm, and the markings are symmetric across it,
+    so a mirrored strip is a valid road too: variants x halves x flips give 32 looks.
+    """
+    img = asphalt(rng, size)
+    px_u = size / width_m
+    px_v = size / length_m
+    u = (np.arange(size) + 0.5) / px_u - width_m / 2.0
+    v = (np.arange(size) + 0.5) / px_v
+    # Repair patches: darker or lighter rectangles of fresher asphalt.
+    fresh = asphalt(rng, size) * 0.9
+    for _ in range(int(rng.integers(1, 4))):
+        h = int(rng.uniform(0.8, 4.0) * px_v)
+        w = int(rng.uniform(0.8, 3.5) * px_u)
+        y0 = int(rng.integers(0, size - h))
+        x0 = int(rng.integers(0, size - w))
+        img[y0:y0 + h, x0:x0 + w] = fresh[y0:y0 + h, x0:x0 + w] * rng.uniform(0.88, 1.15)
+    # Cracks: thin dark random walks.
+    for _ in range(int(rng.integers(3, 8))):
+        y, x = rng.uniform(0, size, 2)
+        heading = rng.uniform(0, 2 * np.pi)
+        for _ in range(int(rng.integers(20, 90))):
+            heading += rng.normal(0.0, 0.35)
+            y = (y + 2.0 * np.sin(heading)) % size
+            x = (x + 2.0 * np.cos(heading)) % size
+            img[int(y), int(x)] *= 0.45
+            img[int(y), (int(x) + 1) % size] *= 0.6
+    # Tyre marks: faint dark streaks along the wheel paths of both lanes.
+    for lane in (-2.5, 2.5):
+        for wheel in (-0.8, 0.8):
+            if rng.uniform() < 0.5:
+                continue
+            centre = int((lane + wheel + width_m / 2.0) * px_u)
+            y0 = int(rng.integers(0, size // 2))
+            y1 = min(size, y0 + int(rng.uniform(3.0, 12.0) * px_v))
+            img[y0:y1, max(centre - 4, 0):centre + 4] *= rng.uniform(0.8, 0.92)
+    if rng.uniform() < 0.5:  # a manhole cover in one lane
+        cy = rng.uniform(0.1, 0.9) * size
+        cx = (rng.choice([-2.5, 2.5]) + rng.uniform(-0.8, 0.8) + width_m / 2.0) * px_u
+        r = 0.35
+        _stamp_ellipse(img, cy, cx, r * px_v, r * px_u, np.array([0.2, 0.2, 0.21]))
+        _stamp_ellipse(img, cy, cx, 0.8 * r * px_v, 0.8 * r * px_u,
+                       np.array([0.33, 0.33, 0.34]))
+    edge = (np.abs(np.abs(u) - (width_m / 2.0 - 0.6)) < 0.08)
+    centre = (np.abs(u) < 0.08)[None, :] & (np.abs(v % 10.0 - 5.0) < 2.0)[:, None]
+    wear = 0.85 + 0.15 * fbm(rng, size, beta=1.2)[..., None]
+    img[:, edge] = (np.array([0.85, 0.85, 0.82]) * wear[:, edge])
+    img[centre] = np.array([0.86, 0.70, 0.18]) * wear[centre]
+    return img
+
+
+def atlas(images: list[np.ndarray], columns: int) -> np.ndarray:
+    """Images of one size laid out row-major in a ``columns``-wide grid (float RGB)."""
+    h, w = images[0].shape[:2]
+    rows = -(-len(images) // columns)
+    out = np.zeros((rows * h, columns * w, 3), np.float32)
+    for i, img in enumerate(images):
+        r, c = divmod(i, columns)
+        out[r * h:(r + 1) * h, c * w:(c + 1) * w] = img
+    return out
+
+
+Rect = tuple[float, float, float, float]
+
+
+def pack_atlas(images: dict[str, np.ndarray], width: int = 2048,
+               gutter: int = 4) -> tuple[np.ndarray, dict[str, Rect]]:
+    """Shelf-pack float RGB images into one atlas; returns it and each image's (u0, v0, u1, v1).
+
+    Each image gets a ``gutter`` of its own edge texels around it, so mip-mapping blends a
+    little of itself rather than of its neighbour at its border.  Insertion order and sizes
+    alone decide the layout (deterministic).
+    """
+    placed = {}
+    x = y = row_h = 0
+    for name, img in sorted(images.items(), key=lambda kv: (-kv[1].shape[0], kv[0])):
+        h, w = img.shape[0] + 2 * gutter, img.shape[1] + 2 * gutter
+        if x + w > width:
+            x, y, row_h = 0, y + row_h, 0
+        placed[name] = (x, y)
+        x += w
+        row_h = max(row_h, h)
+    height = y + row_h
+    out = np.zeros((height, width, 3), np.float32)
+    rects = {}
+    for name, (x, y) in placed.items():
+        img = images[name]
+        h, w = img.shape[:2]
+        out[y:y + h + 2 * gutter, x:x + w + 2 * gutter] = np.pad(
+            img, ((gutter, gutter), (gutter, gutter), (0, 0)), mode='edge')
+        x0, y0 = x + gutter, y + gutter
+        rects[name] = (x0 / width, y0 / height, (x0 + w) / width, (y0 + h) / height)
+    return out, rects
+
+
+def solid(color: Color, size: int = 8) -> np.ndarray:
+    """A plain colour swatch (for atlases: plain-coloured parts share a textured material)."""
+    return np.tile(np.asarray(color, np.float32), (size, size, 1))
+
+
 def siding(rng: np.random.Generator, wall: Color, size: int = 256) -> np.ndarray:
     """Plain painted wall with horizontal siding boards (gables, garages)."""
     img = colorize(wall, fbm(rng, size, beta=1.8), 0.12)
@@ -191,22 +307,34 @@ def rock(rng: np.random.Generator, size: int = 256) -> np.ndarray:
 def terrain_ground(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
     """Rough-terrain ground: grass fields with soil patches and rock outcrops.
 
-    Made at 1024 px and repeated every ~24 m on the heightfield: ~2.3 cm per texel, so the
-    ground near the car stays sharp (ORB features) while mip-mapping calms the distance.
+    Made at 1024 px and repeated every ~22.5 m: ~2.2 cm per texel, so the ground near the car
+    stays sharp (ORB features) while mip-mapping calms the distance.  The same bytes as the
+    first of :func:`terrain_ground_variants` (same draws, same order).
+    """
+    return terrain_ground_variants(rng, size, 1)[0]
+
+
+def terrain_ground_variants(rng: np.random.Generator, size: int = 1024,
+                            count: int = 4) -> list[np.ndarray]:
+    """``count`` different rough-terrain ground textures (float RGB) for per-region variety.
+
+    The grass, soil and rock bases are shared (they cost most of the time); each variant has
+    its own soil/rock/dry masks, tufts and grain, so the structure ORB sees differs.
     """
     g = grass(rng, size)
     s = soil(rng, size)
     r = rock(rng, size)
-    soil_mask = smoothstep(0.55, 0.68, fbm(rng, size, beta=2.3))
-    rock_mask = smoothstep(0.7, 0.8, fbm(rng, size, beta=2.5))
-    img = mix(mix(g, s, soil_mask), r, rock_mask)
-    # Muted, uneven field colour (sun-bleached and darker damp patches).
-    dry = colorize((0.46, 0.44, 0.28), fbm(rng, size, beta=2.2), 0.25)
-    img = mix(img, dry, 0.45 * smoothstep(0.35, 0.75, fbm(rng, size, beta=2.8)))
-    # Tufts and grain: small dark/bright clumps give the near ground its fine detail.
-    img *= 1.0 + 0.25 * speckle(rng, size, 0.02)[..., None]
-    img *= 1.0 + 0.22 * (2.0 * fbm(rng, size, beta=0.3)[..., None] - 1.0)
-    return img
+    out = []
+    for _ in range(count):
+        soil_mask = smoothstep(0.55, 0.68, fbm(rng, size, beta=2.3))
+        rock_mask = smoothstep(0.7, 0.8, fbm(rng, size, beta=2.5))
+        img = mix(mix(g, s, soil_mask), r, rock_mask)
+        dry = colorize((0.46, 0.44, 0.28), fbm(rng, size, beta=2.2), 0.25)
+        img = mix(img, dry, 0.45 * smoothstep(0.35, 0.75, fbm(rng, size, beta=2.8)))
+        img *= 1.0 + 0.25 * speckle(rng, size, 0.02)[..., None]
+        img *= 1.0 + 0.22 * (2.0 * fbm(rng, size, beta=0.3)[..., None] - 1.0)
+        out.append(img)
+    return out
 
 
 def mountain(rng: np.random.Generator, size: int = 512) -> np.ndarray:

@@ -25,7 +25,9 @@ import numpy as np
 
 from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import textures as tx
-from vslam_weather_ros.sim.culling import lod_name, LOD_SWITCH_NUMERIC
+from vslam_weather_ros.sim.culling import GROUND_GROUP, lod_name, LOD_SWITCH_NUMERIC
+from vslam_weather_ros.sim.ground_mesh import grid_normals, Regions, tile_parts
+from vslam_weather_ros.sim.static_mesh import add_mesh_geom, StaticBatcher
 from vslam_weather_ros.weather import WeatherParams
 
 WORLDS: tuple[str, ...] = ('urban', 'terrain')
@@ -67,7 +69,11 @@ TERRAIN_LEGS_NED: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = 
 SUN_DIRECTION = np.array([0.45, 0.35, -0.82]) / np.linalg.norm([0.45, 0.35, -0.82])
 
 ROAD_WIDTH_M = 10.0
+#: The road is drawn in segments this long, each with its own piece of the road atlas.
+ROAD_SEGMENT_M = 10.0
+ROAD_ATLAS_COLUMNS = 3
 SIDEWALK_WIDTH_M = 2.5
+SIDEWALK_PERIOD_M = 10.0
 CURB_HEIGHT_M = 0.12
 
 
@@ -82,6 +88,9 @@ class WorldSpec:
         seed: the seed everything was drawn from.
         weather: weather the road material was made for (road cover lives there).
         legs_ned: the road/corridor centre lines the world was laid out around.
+        contents: centres (N, 3) of the static primitives (boxes, cylinders, ellipsoids) of
+            each material; they are merged into chunked meshes (:mod:`static_mesh`), so the
+            compiled model's geom count no longer says what the world contains.
     """
 
     name: str
@@ -90,6 +99,8 @@ class WorldSpec:
     seed: int
     weather: WeatherParams
     legs_ned: tuple = ()
+    #: Centres (N, 3) of the static primitives per material, however they are drawn.
+    contents: dict = field(default_factory=dict)
     _height_fn: Callable[[np.ndarray, np.ndarray], np.ndarray] = field(repr=False, default=None)
 
     def ground_height(self, x_ned: float, y_ned: float) -> float:
@@ -174,31 +185,44 @@ def route_poses_flu(world: WorldSpec, count: int) -> list[tuple[np.ndarray, floa
     For tools and tests that need views along the route without driving the car (benchmarks,
     ORB counts, sample frames).  Position z is the ground height; add the camera mount.
     """
+    total = route_length_m(world)
+    return [route_pose_at(world, s) for s in (np.arange(count) + 0.5) / count * total]
+
+
+def route_length_m(world: WorldSpec) -> float:
+    """Length of the road legs, end to end (metres)."""
+    return float(sum(np.linalg.norm(b - a) for a, b in _legs_flu(world.legs_ned)))
+
+
+def route_pose_at(world: WorldSpec, s_m: float) -> tuple[np.ndarray, float]:
+    """Pose (ground position FLU (3,), yaw rad) ``s_m`` metres along the legs (clamped)."""
     legs = _legs_flu(world.legs_ned)
     lengths = np.array([np.linalg.norm(b - a) for a, b in legs])
     ends = np.cumsum(lengths)
-    out = []
-    for s in (np.arange(count) + 0.5) / count * ends[-1]:
-        i = int(np.searchsorted(ends, s))
-        a, b = legs[i]
-        p = a + (b - a) * (s - ends[i] + lengths[i]) / lengths[i]
-        z = float(world.ground_height_flu(np.array([p[0]]), np.array([p[1]]))[0])
-        out.append((np.array([p[0], p[1], z]), math.atan2(b[1] - a[1], b[0] - a[0])))
-    return out
+    s = float(np.clip(s_m, 0.0, ends[-1]))
+    i = min(int(np.searchsorted(ends, s)), len(legs) - 1)
+    a, b = legs[i]
+    p = a + (b - a) * (s - ends[i] + lengths[i]) / lengths[i]
+    z = float(world.ground_height_flu(np.array([p[0]]), np.array([p[1]]))[0])
+    return np.array([p[0], p[1], z]), math.atan2(b[1] - a[1], b[0] - a[0])
 
 
 def _road_texture(rng: np.random.Generator, weather: WeatherParams) -> np.ndarray:
-    """Road surface texture (float RGB, rows along the road).  Road cover plugs in HERE.
+    """Road surface atlas (float RGB, square).  Road cover plugs in HERE.
 
-    Wet/snow/leaf cover is blended in by :mod:`vslam_weather_ros.sim.road_cover` (seeded mask
-    whose covered fraction equals the level).  Its noise comes from a *spawned* generator, so
-    the world's other textures are identical in every weather.
+    3 x 3 variants of a 10 m x 20 m strip (:func:`textures.road_variant`, columns across the
+    road, rows along it); the road mesh picks a variant, half and mirror per 10 m segment
+    (:data:`ROAD_ATLAS_COLUMNS`).  Wet/snow/leaf cover is blended in by
+    :mod:`vslam_weather_ros.sim.road_cover` (seeded mask whose covered fraction of the atlas
+    equals the level).  Its noise comes from a *spawned* generator, so the world's other
+    textures are identical in every weather.
     """
     from vslam_weather_ros.sim.road_cover import apply_road_cover
     from vslam_weather_ros.sim.weather_model import weather_model
 
     cover_rng = rng.spawn(1)[0]
-    img = tx.road(rng, width_m=ROAD_WIDTH_M, length_m=20.0)
+    img = tx.atlas([tx.road_variant(rng, width_m=ROAD_WIDTH_M, length_m=2 * ROAD_SEGMENT_M)
+                    for _ in range(ROAD_ATLAS_COLUMNS ** 2)], ROAD_ATLAS_COLUMNS)
     cover = weather_model(weather).road
     if cover.active:
         img, _ = apply_road_cover(img, cover, cover_rng)
@@ -223,6 +247,10 @@ class _Builder:
 
     name = ''
     extent_m = 600.0
+    #: Static visual primitives with a bounding radius under this are *details* (see
+    #: static_mesh): drawn only within the first LOD band of the world.
+    DETAIL_RADIUS_M = 1.5
+    BATCHABLE = ('box', 'cylinder', 'ellipsoid')
 
     def __init__(self, seed: int, weather: WeatherParams) -> None:
         self.seed = int(seed)
@@ -232,6 +260,10 @@ class _Builder:
         self.spec.compiler.degree = False
         self.body = self.spec.worldbody
         self._count = 0
+        self.batch = StaticBatcher(detail_radius_m=self.DETAIL_RADIUS_M,
+                                   slices=12, stacks=8)
+        self._materials: dict[str, tuple[mujoco.MjsMaterial, tuple, bool]] = {}
+        self._geom_materials: set[str] = set()
 
     def rng(self, purpose: str) -> np.random.Generator:
         """An independent stream per purpose, so adding one prop never shifts the others."""
@@ -257,11 +289,62 @@ class _Builder:
                                      shininess=shininess, reflectance=reflectance)
         if texture is not None:
             mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture
+        self._materials[name] = (mat, tuple(texrepeat), bool(texuniform))
         return name
 
+    def atlas_material(self, name: str, items: dict[str, tuple[np.ndarray, tuple[int, int]]],
+                       **props) -> None:
+        """One textured material for many small ones (draw calls: :mod:`static_mesh`).
+
+        ``items`` maps each member material name to (float RGB image, (repeat across,
+        repeat along)); the image is tiled by its repeat before packing, so a primitive's
+        0..1 texture coordinates show it as often as the member's texrepeat did.
+        """
+        tiled = {k: np.tile(img, (rep[1], rep[0], 1)) for k, (img, rep) in items.items()}
+        img, rects = tx.pack_atlas(tiled)
+        self.material(name, self.texture(name, img), **props)
+        for member, rect in rects.items():
+            self._materials[member] = (self._materials[name][0], (1.0, 1.0), False)
+            self.batch.alias(member, name, rect)
+
+    def _rgba_material(self, rgba) -> str:
+        """A material for a plain-coloured primitive (MuJoCo's defaults for geom colours)."""
+        name = 'rgba_' + '_'.join(f'{int(round(c * 100)):03d}' for c in rgba)
+        if name not in self._materials:
+            self.material(name, rgba=tuple(rgba), specular=0.5, shininess=0.5)
+        return name
+
+    def finish_static(self) -> None:
+        """Merge the collected primitives into chunked meshes (see :mod:`static_mesh`).
+
+        Their materials get ``texrepeat`` 1 (the repeat is baked into the texture
+        coordinates); a material may not also dress an ordinary geom.
+        """
+        used = {self.batch._aliases.get(k, (k,))[0] for k in self.batch.placed}
+        shared = used & self._geom_materials
+        if shared:
+            raise SceneError(f'materials {sorted(shared)} used by meshes and by plain geoms')
+        for name in used:
+            mat = self._materials[name][0]
+            mat.texrepeat = [1.0, 1.0]
+            mat.texuniform = False
+        self.contents = {k: np.array(v) for k, v in self.batch.placed.items()}
+        self.batch.emit(self.spec, self.body)
+
     def geom(self, kind: str, size: Iterable[float], pos: Iterable[float], *, material: str = '',
-             rgba=None, quat=None, collide: bool = False, **extra) -> mujoco.MjsGeom:
+             rgba=None, quat=None, collide: bool = False, batch: bool = True,
+             uv_offset: tuple[float, float] = (0.0, 0.0), **extra) -> mujoco.MjsGeom | None:
+        """Add a primitive (None when it went to the mesh batcher).
+
+        Static visual boxes, cylinders and ellipsoids are merged (:mod:`static_mesh`);
+        anything else, or ``batch=False``, becomes a geom.
+        """
         self._count += 1
+        if batch and not collide and kind in self.BATCHABLE and not extra:
+            self._batch_primitive(kind, size, pos, material, rgba, quat, uv_offset)
+            return None
+        if material:
+            self._geom_materials.add(material)
         gtype = getattr(mujoco.mjtGeom, f'mjGEOM_{kind.upper()}')
         g = self.body.add_geom(type=gtype, size=list(size), pos=list(pos), **extra)
         if material:
@@ -275,6 +358,20 @@ class _Builder:
             g.conaffinity = 0
         g.group = 0
         return g
+
+    def _batch_primitive(self, kind: str, size, pos, material: str, rgba, quat,
+                         uv_offset: tuple[float, float]) -> None:
+        if not material:
+            material = self._rgba_material(rgba)
+        _, repeat, uniform = self._materials[material]
+        size = [float(x) for x in size]
+        if kind == 'box':
+            self.batch.box(material, size, pos, quat, uv='metric' if uniform else 'face',
+                           repeat=repeat, offset=uv_offset)
+        elif kind == 'cylinder':
+            self.batch.cylinder(material, size[0], size[1], pos, quat, repeat=repeat)
+        else:
+            self.batch.ellipsoid(material, size, pos, quat, repeat=repeat)
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -330,10 +427,21 @@ def _rect(cx: float, cy: float, hx: float, hy: float) -> tuple[float, float, flo
 class _UrbanBuilder(_Builder):
     name = 'urban'
     extent_m = 600.0
+    #: Detail chunks (signs, plates, hedges...: radius < DETAIL_RADIUS_M) are drawn while their
+    #: chunk centre is nearer than this; a 0.6 m object there is 2 px, where the per-geom size
+    #: culling used to drop it.
+    DETAIL_DRAW_M = 120.0
 
     WALLS = ((0.86, 0.82, 0.72), (0.78, 0.80, 0.82), (0.88, 0.76, 0.62), (0.70, 0.74, 0.66),
              (0.92, 0.90, 0.86), (0.74, 0.62, 0.54), (0.66, 0.72, 0.80))
     ROOFS = ((0.55, 0.22, 0.18), (0.30, 0.30, 0.32), (0.42, 0.30, 0.22), (0.25, 0.32, 0.40))
+    FACADE_VARIANTS = 2
+    GRASS_TILE_M = 160.0
+    GRASS_CELL_M = 8.0
+    GRASS_REGION_M = 20.0
+    GRASS_PERIOD_M = 8.0
+    SIGN_COLORS = {'sign_red': (0.75, 0.08, 0.08), 'sign_white': (0.95, 0.95, 0.95),
+                   'sign_black': (0.05, 0.05, 0.05), 'sign_yellow': (0.9, 0.75, 0.1)}
     CAR_COLORS = ((0.7, 0.1, 0.1), (0.1, 0.2, 0.6), (0.85, 0.85, 0.85), (0.1, 0.1, 0.1),
                   (0.5, 0.5, 0.55), (0.2, 0.45, 0.25), (0.8, 0.6, 0.1))
 
@@ -347,48 +455,102 @@ class _UrbanBuilder(_Builder):
         self.houses()
         self.street_furniture()
         self.forest_ring()
+        self.spec.add_numeric(name=LOD_SWITCH_NUMERIC, data=[self.DETAIL_DRAW_M], size=1)
+        self.finish_static()
         return WorldSpec(self.name, self.spec, self.extent_m, self.seed, self.weather,
-                         URBAN_LEGS_NED, lambda x, y: np.zeros(np.broadcast(x, y).shape))
+                         URBAN_LEGS_NED, self.contents,
+                         lambda x, y: np.zeros(np.broadcast(x, y).shape))
 
     def make_materials(self) -> None:
         rng = self.rng('materials')
         self.material('grass', self.texture('grass', tx.grass(rng, 512)), texrepeat=(0.25, 0.25),
                       texuniform=True)
+        # The drawn lawn: 8 m of grass per repeat, under per-region rotations and offsets
+        # (ground_mesh).  One texture: each further variant would be a draw call per tile.
+        self.material('lawn', self.texture('lawn', tx.grass(rng, 1024)))
         # Its own stream: road cover may draw any number of samples without changing any
         # other texture, so two weathers differ on the road only.
         self.texture('road', _road_texture(self.rng('road'), self.weather))
-        self.material('sidewalk', self.texture('sidewalk', tx.concrete(rng, 256)),
-                      texrepeat=(0.4, 0.4), texuniform=True)
+        # 10 m of slabs per texture repeat, each strip at its own offset (SIDEWALK_PERIOD_M).
+        self.material('sidewalk', self.texture('sidewalk', tx.concrete(rng, 1024)),
+                      texrepeat=(1.0 / SIDEWALK_PERIOD_M, 1.0 / SIDEWALK_PERIOD_M),
+                      texuniform=True)
+        # Walls, doors, chimneys, wheels: one atlas (face-mapped, matte).  Two facade
+        # variants per wall colour and storey count: no house is a stamped copy of another.
+        houses = {}
         for i, wall in enumerate(self.WALLS):
-            self.material(f'facade{i}', self.texture(f'facade{i}', tx.facade(
-                rng, wall, floors=2, columns=int(rng.integers(3, 5)))))
-            self.material(f'bungalow{i}', self.texture(f'bungalow{i}', tx.facade(
-                rng, wall, floors=1, columns=int(rng.integers(3, 5)))))
-            self.material(f'gable{i}', self.texture(f'gable{i}', tx.siding(rng, wall)))
+            for k in range(self.FACADE_VARIANTS):
+                houses[f'facade{i * self.FACADE_VARIANTS + k}'] = (tx.facade(
+                    rng, wall, floors=2, columns=int(rng.integers(3, 5))), (1, 1))
+                houses[f'bungalow{i * self.FACADE_VARIANTS + k}'] = (tx.facade(
+                    rng, wall, floors=1, columns=int(rng.integers(3, 5))), (1, 1))
+            houses[f'gable{i}'] = (tx.siding(rng, wall), (1, 1))
+        houses['door'] = (tx.solid((0.35, 0.22, 0.14)), (1, 1))
+        houses['chimney'] = (tx.solid((0.5, 0.25, 0.2)), (1, 1))
+        houses['tire'] = (tx.solid((0.06, 0.06, 0.06)), (1, 1))
+        self.atlas_material('house_atlas', houses)
         # Soft contact shadows (the sun casts none: shadow maps cost more than a frame on the
         # CPU).  Transparent geoms write no depth, so the ground truth stays the ground.
         self.material('shadow', rgba=(0.0, 0.0, 0.0, 0.32), specular=0.0)
         for i, roof in enumerate(self.ROOFS):
             self.material(f'roof{i}', self.texture(f'roof{i}', tx.roof_tiles(rng, roof)),
                           texrepeat=(0.5, 0.5), texuniform=True)
-        self.material('bark', self.texture('bark', tx.bark(rng)), texrepeat=(1, 2))
+        vegetation = {'bark': (tx.bark(rng), (1, 2))}
         for i, leaf in enumerate(((0.20, 0.38, 0.14), (0.28, 0.42, 0.16), (0.16, 0.30, 0.14))):
-            self.material(f'leaf{i}', self.texture(f'leaf{i}', tx.foliage(rng, leaf)),
-                          texrepeat=(2, 2))
-        self.material('needle', self.texture('needle', tx.foliage(rng, (0.10, 0.22, 0.12))),
-                      texrepeat=(2, 4))
+            vegetation[f'leaf{i}'] = (tx.foliage(rng, leaf), (2, 2))
+        vegetation['needle'] = (tx.foliage(rng, (0.10, 0.22, 0.12)), (2, 4))
+        self.atlas_material('vegetation_atlas', vegetation)
         self.material('fence', self.texture('fence', tx.wood_fence(rng)), texrepeat=(0.3, 1.0),
                       texuniform=True)
-        self.material('metal', rgba=(0.45, 0.46, 0.48, 1), specular=0.4, shininess=0.5)
-        self.material('door', rgba=(0.35, 0.22, 0.14, 1))
-        self.material('glass', rgba=(0.15, 0.2, 0.26, 1), specular=0.6, shininess=0.8)
-        self.material('tire', rgba=(0.06, 0.06, 0.06, 1))
+        # Shiny plain colours (car paint, glass, metal, sign faces): one atlas.
+        shiny = {'metal': (tx.solid((0.45, 0.46, 0.48)), (1, 1)),
+                 'glass': (tx.solid((0.15, 0.2, 0.26)), (1, 1))}
         for i, color in enumerate(self.CAR_COLORS):
-            self.material(f'paint{i}', rgba=color + (1.0,), specular=0.5, shininess=0.6)
+            shiny[f'paint{i}'] = (tx.solid(color), (1, 1))
+        for name, color in self.SIGN_COLORS.items():
+            shiny[name] = (tx.solid(color), (1, 1))
+        self.atlas_material('shiny_atlas', shiny, specular=0.5, shininess=0.6)
 
     def ground(self) -> None:
-        self.geom('plane', (400.0, 400.0, 20.0), (0.0, -60.0, 0.0), material='grass',
-                  collide=True).name = 'ground'
+        """The collision plane (hidden, group 3) and the lawn drawn as region-textured meshes.
+
+        A plane can only repeat one texture at one period; the mesh tiles near the route
+        carry per-region grass variants, rotations and offsets (:mod:`ground_mesh`), the far
+        ones one region each (two triangles).
+        """
+        plane = self.geom('plane', (400.0, 400.0, 20.0), (0.0, -60.0, 0.0), material='grass',
+                          collide=True)
+        plane.name = 'ground'
+        plane.group = 3
+        regions = Regions.draw(self.rng('grass regions'), (-400.0, -460.0), (400.0, 340.0),
+                               self.GRASS_REGION_M, 1)
+        tile = self.GRASS_TILE_M
+        far = []
+        for r in range(int(800 / tile)):
+            for c in range(int(800 / tile)):
+                x0, y0 = -400.0 + c * tile, -460.0 + r * tile
+                gx, gy = np.meshgrid(np.linspace(x0, x0 + tile, 9), np.linspace(y0, y0 + tile, 9))
+                near = float(_distance_to_legs(gx, gy, self.legs).min()) < 60.0
+                n = int(tile / self.GRASS_CELL_M) + 1 if near else 2
+                xs = np.linspace(x0, x0 + tile, n)
+                ys = np.linspace(y0, y0 + tile, n)
+                normals = np.zeros((n, n, 3))
+                normals[..., 2] = 1.0
+                parts = tile_parts(xs, ys, np.zeros((n, n)), normals,
+                                   regions if near else None, self.GRASS_PERIOD_M)
+                if not near:
+                    far.extend(parts)
+                    continue
+                for part in parts:
+                    add_mesh_geom(self.spec, self.body, f'lawn_{r}_{c}', 'lawn', part.verts,
+                                  part.normals, part.uvs, part.faces, GROUND_GROUP)
+        # Far from the route the lawn is two triangles a tile: one mesh for all of them.
+        offsets = np.cumsum([0] + [len(p.verts) for p in far[:-1]])
+        add_mesh_geom(self.spec, self.body, 'lawn_far', 'lawn',
+                      np.concatenate([p.verts for p in far]),
+                      np.concatenate([p.normals for p in far]),
+                      np.concatenate([p.uvs for p in far]),
+                      np.concatenate([p.faces + o for p, o in zip(far, offsets)]), GROUND_GROUP)
 
     def roads(self) -> None:
         """Road boxes along each leg (any heading), plus curbed sidewalks cut where roads meet.
@@ -399,24 +561,18 @@ class _UrbanBuilder(_Builder):
         """
         half = ROAD_WIDTH_M / 2.0
         roads: list[_OrientedRect] = []
-        props = _road_material(self.weather)
+        self.material('road', 'road', **_road_material(self.weather))
+        rng = self.rng('road layout')
         for i, (a, b) in enumerate(self._road_segments()):
             length = float(np.linalg.norm(b - a)) + ROAD_WIDTH_M
             heading = math.atan2(b[1] - a[1], b[0] - a[0])
             centre = (a + b) / 2.0
             roads.append(_OrientedRect(centre, heading, length / 2.0, half))
-            # Texture rows run along the road: the box's long axis must be its local y.  Each
-            # leg has its own material so the 20 m texture repeats a whole number of times.
-            material = self.material(f'road_leg{i}', 'road', texrepeat=(1.0, length / 20.0),
-                                     **props)
             # Legs overlap at the corners: each sits 3 mm above the previous (no z-fighting).
-            top = 0.02 + 0.003 * i
-            g = self.geom('box', (half, length / 2.0, top / 2.0),
-                          (centre[0], centre[1], top / 2.0), material=material,
-                          quat=_yaw_quat(heading - math.pi / 2.0))
-            g.name = f'road{i}'
+            self.road_strip(rng, centre, heading, length, 0.02 + 0.003 * i)
             self.occupied.add(roads[-1].bounds())
         side_w = SIDEWALK_WIDTH_M
+        layout = self.rng('sidewalk layout')
         for own, (a, b) in enumerate(self._road_segments()):
             length = float(np.linalg.norm(b - a))
             u = (b - a) / length
@@ -438,8 +594,47 @@ class _UrbanBuilder(_Builder):
                     strip = _OrientedRect(c, heading, (s1 - s0) / 2.0, side_w / 2.0)
                     self.geom('box', (strip.half_long, strip.half_wide, CURB_HEIGHT_M / 2.0),
                               (c[0], c[1], CURB_HEIGHT_M / 2.0), material='sidewalk',
-                              quat=_yaw_quat(heading))
+                              quat=_yaw_quat(heading),
+                              uv_offset=tuple(layout.uniform(0.0, 1.0, 2)))
                     self.occupied.add(strip.bounds())
+
+    def road_strip(self, rng: np.random.Generator, centre: np.ndarray, heading: float,
+                   length: float, top: float) -> None:
+        """One leg's road surface: 10 m segments, each a random atlas variant, half and mirror.
+
+        No piece of the texture repeats at a fixed period along the road (the 20 m texture
+        repeat made ORB-SLAM3 close false loops); the dash rhythm (10 m) is kept because
+        dashes are symmetric inside each 10 m (see :func:`textures.road_variant`).
+        """
+        along = np.array([math.cos(heading), math.sin(heading)])
+        across = np.array([-along[1], along[0]])
+        start = centre - along * length / 2.0
+        cell = 1.0 / ROAD_ATLAS_COLUMNS
+        half_w = ROAD_WIDTH_M / 2.0
+        faces = np.array([[0, 1, 2], [0, 2, 3]])
+        normals = np.tile([0.0, 0.0, 1.0], (4, 1))
+        for s0 in np.arange(0.0, length, ROAD_SEGMENT_M):
+            s1 = min(s0 + ROAD_SEGMENT_M, length)
+            variant = int(rng.integers(ROAD_ATLAS_COLUMNS ** 2))
+            row, col = divmod(variant, ROAD_ATLAS_COLUMNS)
+            half = int(rng.integers(2))
+            mirror, reverse = rng.integers(2, size=2)
+            # Texture v runs along the road: 0..1 of a variant is 2 segments.
+            v0 = (row + (half + (s0 % ROAD_SEGMENT_M) / ROAD_SEGMENT_M) / 2.0) * cell
+            v1 = v0 + (s1 - s0) / ROAD_SEGMENT_M / 2.0 * cell
+            if reverse:
+                top_v = (row + (half + 1) / 2.0) * cell
+                v0, v1 = top_v - (v0 - (row + half / 2.0) * cell), \
+                    top_v - (v1 - (row + half / 2.0) * cell)
+            u_right, u_left = col * cell, (col + 1) * cell
+            if mirror:
+                u_right, u_left = u_left, u_right
+            p0, p1 = start + along * s0, start + along * s1
+            corners = [p0 - across * half_w, p1 - across * half_w, p1 + across * half_w,
+                       p0 + across * half_w]
+            verts = np.array([[c[0], c[1], top] for c in corners])
+            uvs = np.array([[u_right, v0], [u_right, v1], [u_left, v1], [u_left, v0]])
+            self.batch.triangles('road', verts, normals, uvs, faces)
 
     def _road_segments(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The legs as paved: a last leg that runs back onto the first ends where it begins.
@@ -476,6 +671,9 @@ class _UrbanBuilder(_Builder):
 
     def houses(self) -> None:
         rng = self.rng('houses')
+        # Texture offsets of roofs and fences from their own stream (the layout's stays put):
+        # no two roofs or fences show the same texels at the same place.
+        shift = self.rng('house texture offsets')
         count = 0
         for p, normal, yaw, _ in self._frontage(21.0):
             if rng.uniform() < 0.12:
@@ -496,7 +694,8 @@ class _UrbanBuilder(_Builder):
             self.occupied.add(foot)
             count += 1
             colour = int(rng.integers(len(self.WALLS)))
-            facade = f'bungalow{colour}' if bungalow else f'facade{colour}'
+            variant = colour * self.FACADE_VARIANTS + int(rng.integers(self.FACADE_VARIANTS))
+            facade = f'bungalow{variant}' if bungalow else f'facade{variant}'
             roof = f'roof{int(rng.integers(len(self.ROOFS)))}'
             q = _yaw_quat(yaw)
             # Local house frame: x towards the road (front), y along the road.
@@ -510,7 +709,8 @@ class _UrbanBuilder(_Builder):
                 tilt = [math.cos(s * pitch / 2), 0.0, math.sin(s * pitch / 2), 0.0]
                 self.geom('box', (slab / 2, w / 2 + 0.4, 0.12),
                           (c[0] + off[0], c[1] + off[1], wall_h + rise / 2),
-                          material=roof, quat=_quat_mul(q, tilt))
+                          material=roof, quat=_quat_mul(q, tilt),
+                          uv_offset=tuple(shift.uniform(0.0, 1.0, 2)))
             # Gable fill under the roof: two stepped boxes that stay inside the roof triangle
             # (at half-width a the roof is rise * (1 - 2a / depth) above the eaves).
             for frac_lo, frac_hi, half_w in ((0.0, 0.48, depth / 4), (0.48, 0.72, depth / 8)):
@@ -531,11 +731,11 @@ class _UrbanBuilder(_Builder):
             if rng.uniform() < 0.5:
                 cx = c + np.array([-math.sin(yaw), math.cos(yaw)]) * (w / 2 - 1.5)
                 self.geom('box', (0.5, 0.5, 1.2), (cx[0], cx[1], wall_h + rise * 0.8),
-                          rgba=(0.5, 0.25, 0.2, 1), quat=q)
+                          material='chimney', quat=q)
             # Fence along the back of the lot.
             back = c - np.array([math.cos(yaw), math.sin(yaw)]) * (depth / 2 + rng.uniform(4, 8))
             self.geom('box', (0.05, w / 2 + 3.0, 0.7), (back[0], back[1], 0.7),
-                      material='fence', quat=q)
+                      material='fence', quat=q, uv_offset=tuple(shift.uniform(0.0, 1.0, 2)))
             # A garden tree beside most houses.
             if rng.uniform() < 0.6:
                 t = c + np.array([-math.sin(yaw), math.cos(yaw)]) * (w / 2 + 3.0) + \
@@ -615,17 +815,17 @@ class _UrbanBuilder(_Builder):
         kind = int(rng.integers(3))
         face = _quat_mul(_yaw_quat(yaw), [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0])
         if kind == 0:      # stop sign: red octagon-ish disc
-            self.geom('cylinder', (0.38, 0.02, 0), (c[0], c[1], 2.6), rgba=(0.75, 0.08, 0.08, 1),
+            self.geom('cylinder', (0.38, 0.02, 0), (c[0], c[1], 2.6), material='sign_red',
                       quat=face)
         elif kind == 1:    # speed limit: white plate with black frame
-            self.geom('box', (0.03, 0.3, 0.4), (c[0], c[1], 2.6), rgba=(0.95, 0.95, 0.95, 1),
+            self.geom('box', (0.03, 0.3, 0.4), (c[0], c[1], 2.6), material='sign_white',
                       quat=_yaw_quat(yaw))
-            self.geom('box', (0.02, 0.33, 0.43), (c[0], c[1], 2.6), rgba=(0.05, 0.05, 0.05, 1),
+            self.geom('box', (0.02, 0.33, 0.43), (c[0], c[1], 2.6), material='sign_black',
                       quat=_yaw_quat(yaw))
         else:              # warning diamond: yellow
             diamond = _quat_mul(_yaw_quat(yaw),
                                 [math.cos(math.pi / 8), math.sin(math.pi / 8), 0.0, 0.0])
-            self.geom('box', (0.03, 0.32, 0.32), (c[0], c[1], 2.6), rgba=(0.9, 0.75, 0.1, 1),
+            self.geom('box', (0.03, 0.32, 0.32), (c[0], c[1], 2.6), material='sign_yellow',
                       quat=diamond)
 
     def forest_ring(self) -> None:
@@ -744,26 +944,35 @@ def _distance_to_corner(p: np.ndarray, legs_flu) -> float:
 
 
 class _TerrainBuilder(_Builder):
-    """Heightfield hills in 8 x 8 tiles, a smooth drivable corridor and a mountain ring."""
+    """Hills (collision heightfield, drawn as LOD meshes), a drivable corridor, mountains."""
 
     name = 'terrain'
     extent_m = 800.0
-    TILES = 8
-    TILE_SAMPLES = 65          # per tile edge, shared with neighbours
+    TILES = 8                  # collision heightfield tiles per side
+    TILE_SAMPLES = 65          # per collision tile edge, shared with neighbours
+    VIS_TILES = 16             # visual mesh tiles per side (45 m)
     HALF_SIZE_M = 360.0        # terrain square half size
     CENTER_FLU = (-12.0, -41.0)
     ROUTE_RANGE_M = 22.0       # target height range along the route
     MAX_ROUTE_SLOPE = math.radians(9.0)
-    LOD_SWITCH_M = (80.0, 180.0)  # tile-centre distances where resolution halves
+    #: Tile-centre distances where the visual mesh resolution halves (1.4, 2.8, 5.6, 11 m).
+    LOD_SWITCH_M = (50.0, 110.0, 230.0)
+    #: Rocks under 0.7 m are details: drawn within the first LOD band (50 m, ~5 px there).
+    DETAIL_RADIUS_M = 0.7
+    GROUND_VARIANTS = 4
+    GROUND_PERIOD_M = 22.5     # metres per ground texture repeat (1024 px: 2.2 cm a texel)
+    REGION_SPACING_M = 16.0    # texture regions are about this wide
+    MOUNTAIN_LEVEL = 2         # the fixed level of detail of the mountain ring
 
     def build(self) -> WorldSpec:
         self.setup_visual((0.34, 0.54, 0.84), (0.80, 0.86, 0.92))
         self.legs = _legs_flu(TERRAIN_LEGS_NED)
         rng = self.rng('materials')
-        self.material('ground', self.texture('ground', tx.terrain_ground(rng, 1024)),
-                      texrepeat=(4.0, 4.0), specular=0.02)
+        # Mesh ground: texture coordinates carry the repeat (static_mesh convention).
+        for i, img in enumerate(tx.terrain_ground_variants(rng, 1024, self.GROUND_VARIANTS)):
+            self.material(f'ground{i}', self.texture(f'ground{i}', img), specular=0.02)
         self.material('mountain', self.texture('mountain', tx.mountain(rng, 512)),
-                      texrepeat=(2.0, 2.0), specular=0.02)
+                      specular=0.02)
         self.material('rock', self.texture('rock', tx.rock(rng, 256)), texrepeat=(1, 1))
         self.material('bark', self.texture('bark', tx.bark(rng)), texrepeat=(1, 2))
         self.material('leaf', self.texture('leaf', tx.foliage(rng, (0.18, 0.34, 0.14))),
@@ -773,8 +982,9 @@ class _TerrainBuilder(_Builder):
         self.heights()
         self.tiles()
         self.props()
+        self.finish_static()
         return WorldSpec(self.name, self.spec, self.extent_m, self.seed, self.weather,
-                         TERRAIN_LEGS_NED, self.height_at)
+                         TERRAIN_LEGS_NED, self.contents, self.height_at)
 
     # Height field --------------------------------------------------------------------------
     def heights(self) -> None:
@@ -852,22 +1062,41 @@ class _TerrainBuilder(_Builder):
                 (g[i + 1, j] * (1 - tx_) + g[i + 1, j + 1] * tx_) * ty)
 
     def tiles(self) -> None:
-        """8 x 8 heightfield tiles, each three times: full, 1/2 and 1/4 resolution.
+        """Collision heightfields plus visual ground meshes in 16 x 16 tiles, four LODs each.
 
-        A CPU rasteriser pays per triangle: the full 513^2 field costs ~3x the suburb.  The
-        renderer switches each tile's geoms by camera distance (culling.LOD_*), so only the
-        tiles around the car are drawn at 1.4 m spacing.  Only the full-resolution tiles
-        collide.  Where levels meet, a coarse edge is a chord of the fine one: where the chord
-        rose above the fine edge its dark side wall showed as a line.  Each coarse tile is
-        therefore lowered by the largest chord excess of its level over all tiles (plus the
+        Only the 8 x 8 full-resolution heightfields collide; they sit in geom group 3, which
+        renderers hide by default, and the ground is *drawn* as meshes: a mesh carries
+        texture coordinates, so each ground region gets its own texture variant, rotation
+        and offset (:mod:`ground_mesh`: no 22.5 m period for place recognition to lock on)
+        and its triangles follow the same samples as the heightfield.
+
+        A CPU rasteriser pays per triangle: the renderer switches each tile's meshes by
+        camera distance (culling.LOD_*), so only the tiles around the car are drawn at 1.4 m
+        spacing.  Where levels meet, a coarse edge is a chord of the fine one; each coarse
+        level is lowered by the largest chord excess of its level over all tiles (plus the
         finer level's drop), so the nearer, finer tile always overlaps the seam from the
-        camera's side while same-level neighbours stay flush.
+        camera's side while same-level neighbours stay flush, and every tile hangs a skirt
+        so a seam never shows the sky.
         """
         s = self.TILE_SAMPLES - 1
         tile_m = 2 * self.HALF_SIZE_M / self.TILES
-        blocks = [[self.grid[r * s:(r + 1) * s + 1, c * s:(c + 1) * s + 1]
-                   for c in range(self.TILES)] for r in range(self.TILES)]
-        # One drop per level for all tiles: neighbours of one level then meet flush.
+        for r in range(self.TILES):
+            for c in range(self.TILES):
+                block = self.grid[r * s:(r + 1) * s + 1, c * s:(c + 1) * s + 1]
+                lo = float(block.min())
+                span = max(float(block.max()) - lo, 0.05)
+                name = f'tile_{r}_{c}'
+                hf = self.spec.add_hfield(name=name, nrow=block.shape[0], ncol=block.shape[1],
+                                          size=[tile_m / 2, tile_m / 2, span, 1.0])
+                hf.userdata = ((block - lo) / span).astype(np.float32).ravel().tolist()
+                g = self.geom('hfield', (0, 0, 0), (self.xs[c * s] + tile_m / 2,
+                                                    self.ys[r * s] + tile_m / 2, lo),
+                              hfieldname=name, collide=True)
+                g.name = name
+                g.group = 3
+        sv = (self.n - 1) // self.VIS_TILES
+        blocks = [[self.grid[r * sv:(r + 1) * sv + 1, c * sv:(c + 1) * sv + 1]
+                   for c in range(self.VIS_TILES)] for r in range(self.VIS_TILES)]
         drops = [0.0]
         for level in range(1, len(self.LOD_SWITCH_M) + 1):
             excess = max(_chord_excess(b, 2 ** level) for row in blocks for b in row)
@@ -875,23 +1104,47 @@ class _TerrainBuilder(_Builder):
         self.lod_drops_m = tuple(drops)
         self.spec.add_numeric(name=LOD_SWITCH_NUMERIC, data=list(self.LOD_SWITCH_M),
                               size=len(self.LOD_SWITCH_M))
-        for r in range(self.TILES):
-            for c in range(self.TILES):
-                block = blocks[r][c]
-                lo = float(block.min())
-                span = max(float(block.max()) - lo, 0.05)
-                cx = self.xs[c * s] + tile_m / 2
-                cy = self.ys[r * s] + tile_m / 2
-                material = 'mountain' if self._box_distance(cx, cy) > 110.0 else 'ground'
+        normals = grid_normals(self.xs, self.ys, self.grid)
+        regions = Regions.draw(self.rng('ground regions'), (self.xs[0], self.ys[0]),
+                               (self.xs[-1], self.ys[-1]), self.REGION_SPACING_M,
+                               self.GROUND_VARIANTS)
+        vis_m = 2 * self.HALF_SIZE_M / self.VIS_TILES
+        mountains: dict[tuple[int, int], list] = {}
+        for r in range(self.VIS_TILES):
+            for c in range(self.VIS_TILES):
+                rows = slice(r * sv, (r + 1) * sv + 1)
+                cols = slice(c * sv, (c + 1) * sv + 1)
+                centre = (self.xs[c * sv] + vis_m / 2, self.ys[r * sv] + vis_m / 2)
+                # Mountain tiles are never nearer than ~80 m: one fixed level, merged 2 x 2
+                # (draw calls, not triangles, are what they would cost).
+                mountain = self._box_distance(*centre) > 110.0
                 for level, drop in enumerate(drops):
-                    data = block[::2 ** level, ::2 ** level]
-                    name = lod_name(f'tile_{r}_{c}', level)
-                    hf = self.spec.add_hfield(name=name, nrow=data.shape[0], ncol=data.shape[1],
-                                              size=[tile_m / 2, tile_m / 2, span, 1.0])
-                    hf.userdata = ((data - lo) / span).astype(np.float32).ravel().tolist()
-                    g = self.geom('hfield', (0, 0, 0), (cx, cy, lo - drop), material=material,
-                                  hfieldname=name, collide=level == 0)
-                    g.name = name
+                    if mountain and level != self.MOUNTAIN_LEVEL:
+                        continue
+                    k = 2 ** level
+                    xs, ys = self.xs[cols][::k], self.ys[rows][::k]
+                    z = self.grid[rows, cols][::k, ::k] - drop
+                    parts = tile_parts(xs, ys, z, normals[rows, cols][::k, ::k],
+                                       None if mountain else regions,
+                                       2 * self.GROUND_PERIOD_M if mountain
+                                       else self.GROUND_PERIOD_M,
+                                       skirt_m=drops[-1] - drop + 0.5, single=level > 0)
+                    if mountain:
+                        mountains.setdefault((r // 2, c // 2), []).extend(parts)
+                        continue
+                    for part in parts:
+                        add_mesh_geom(self.spec, self.body,
+                                      lod_name(f'ground_{r}_{c}_v{part.variant}', level),
+                                      f'ground{part.variant}', part.verts, part.normals,
+                                      part.uvs, part.faces, GROUND_GROUP)
+        for (r, c), parts in sorted(mountains.items()):
+            offsets = np.cumsum([0] + [len(p.verts) for p in parts[:-1]])
+            add_mesh_geom(self.spec, self.body, f'mountain_{r}_{c}', 'mountain',
+                          np.concatenate([p.verts for p in parts]),
+                          np.concatenate([p.normals for p in parts]),
+                          np.concatenate([p.uvs for p in parts]),
+                          np.concatenate([p.faces + o for p, o in zip(parts, offsets)]),
+                          GROUND_GROUP)
 
     def props(self) -> None:
         """Rocks and a few trees, kept off the drivable corridor."""

@@ -19,8 +19,11 @@ from rcl_interfaces.srv import SetParameters
 import rclpy
 from rosgraph_msgs.msg import Clock
 from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.catalog import parse_sequence_id
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
+from vslam_weather_ros.formats.native import open_sequence
 from vslam_weather_ros.frames import body_ned_to_base_flu
+from vslam_weather_ros.generate import generate_sequence, GenerationOptions
 from vslam_weather_ros.nodes.sim import SimNodeConfig
 from vslam_weather_ros.ros.messages import image_to_numpy, msg_to_stamp_ns, odometry_to_pose
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, drive_route, SimConfig
@@ -97,6 +100,57 @@ def test_streams_frames_with_ground_truth_and_clock(ros_env: dict[str, str]) -> 
         np.testing.assert_allclose(got.position, expected.position, atol=1e-6)
         assert (msg.header.frame_id, msg.child_frame_id) == ('map', 'base_link')
     assert p.msgs('/ground_truth/odom')[-1].twist.twist.linear.x > 0.1  # driving forward
+
+
+@pytest.mark.parametrize('seq_id', ['urban_rain_100', 'terrain_dust_50'])
+def test_live_frames_are_the_bytes_generate_writes(tmp_path: Path, ros_env: dict[str, str],
+                                                   seq_id: str) -> None:
+    # Rain: 3-D particles per camera; dust: per-pixel attenuation with depth.  Both node
+    # pipelines (camera processes into shared memory, and one process) against the PNGs of
+    # generate (camera processes, PNG-encoded) for the same id and seed.
+    frames, width, height = 4, 160, 120
+    rig = StereoRig.paper(width, height)
+    written = generate_sequence(parse_sequence_id(seq_id), tmp_path,
+                                GenerationOptions(rig=rig, max_frames=frames), progress=False)
+    seq = open_sequence(written.path)
+    expected = [seq.read_images(i) for i in range(frames)]
+    topics = {t: STREAMS[t] for t in ('/stereo/left/image_raw', '/stereo/right/image_raw')}
+    for parallel in ('true', 'false'):
+        with probe(topics) as p, sim_node(
+                {'seq': seq_id, 'width': width, 'height': height, 'max_frames': frames,
+                 'realtime': 'false', 'wait_for_subscribers': 1,
+                 'camera_processes': parallel}, ros_env) as proc:
+            assert p.wait(lambda: all(p.count(t) >= frames for t in topics), 90.0)
+            out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+        for cam, topic in enumerate(topics):
+            got = [image_to_numpy(m) for m in p.msgs(topic)]
+            for i in range(frames):
+                assert np.array_equal(got[i], expected[i][cam]), \
+                    f'{seq_id} camera_processes:={parallel}: frame {i} {topic} differs'
+        assert not np.array_equal(got[0], got[-1])  # frames move, not one image repeated
+
+
+def test_lock_step_delivers_every_frame_one_period_apart(ros_env: dict[str, str]) -> None:
+    # realtime:=false publishes as fast as it renders: a sim-time consumer must still see
+    # every frame, in order, 1/30 s apart, and /clock at each frame's stamp.
+    frames = 45
+    topics = {'/stereo/left/image_raw': STREAMS['/stereo/left/image_raw'],
+              '/stereo/right/image_raw': STREAMS['/stereo/right/image_raw'],
+              '/ground_truth/odom': STREAMS['/ground_truth/odom'], '/clock': Clock}
+    with probe(topics) as p, sim_node(
+            {'seq': 'terrain_default', 'width': 96, 'height': 72, 'max_frames': frames,
+             'realtime': 'false', 'wait_for_subscribers': 1}, ros_env) as proc:
+        assert p.wait(lambda: all(p.count(t) >= frames for t in topics), 90.0), \
+            {t: p.count(t) for t in topics}
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    expected = [DEFAULT_EPOCH_NS + i * PERIOD_NS for i in range(frames)]
+    for topic in topics:
+        msgs = p.msgs(topic)
+        stamps = [msg_to_stamp_ns(m.clock if topic == '/clock' else m.header.stamp)
+                  for m in msgs]
+        assert stamps == expected, topic
 
 
 def _pose(result, i):  # noqa: ANN001, ANN202

@@ -14,6 +14,13 @@ and can be changed while running (``ros2 param set /sim fog 0.75``): particles, 
 lights follow from the next frame.  Road cover (``road_*``) is baked into the road texture and
 other parameters shape the world or the car, so changing those needs a restart; the parameter
 service says so.  A thin adapter: every decision is in the core.
+
+Pipeline (``camera_processes:=true``, the default): this process steps the physics and
+publishes; the left and the right camera render in two camera processes, one per core, as in
+``generate`` (:func:`~vslam_weather_ros.sim.camera_workers.live_frames`), straight into shared
+memory that the image messages point at: rclpy copies each image once, into DDS.  Same pixels
+as ``generate`` for the same id and seed (tested).  ``camera_processes:=false`` renders both
+cameras here (one process, as before; for a machine with one core).
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.nodes.runtime import coerce_parameter, parse_cli, run_node
 from vslam_weather_ros.playback.gate import SubscriberGate
 from vslam_weather_ros.ros import messages, qos
+from vslam_weather_ros.sim.camera_workers import CameraProcesses, live_frames
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig, SimFrame, Simulator
 from vslam_weather_ros.topics import FRAME_IDS, TOPICS
 from vslam_weather_ros.weather import PARAMETER_NAMES, WeatherParams
@@ -72,6 +80,8 @@ class SimNodeConfig:
         qos: ``reliable`` or ``best_effort`` for images, camera infos and odometry.
         depth: their QoS history depth.
         wait_for_subscribers: hold the first frame until an image topic has this many.
+        camera_processes: render the two cameras in two processes (one per core); false
+            renders both in the node's process.
     """
 
     seq: str = 'urban_default'
@@ -88,6 +98,7 @@ class SimNodeConfig:
     qos: str = 'reliable'
     depth: int = 10
     wait_for_subscribers: int = 0
+    camera_processes: bool = True
 
     def __post_init__(self) -> None:
         qos.QosSpec.from_strings(self.qos, self.depth)
@@ -141,10 +152,22 @@ class SimNode(Node):
                                            for n in PARAMETER_NAMES})
         self.spec = self.config.sequence(self.weather)
         cfg = self.config
-        self.sim = Simulator(SimConfig(world=self.spec.world, seed=cfg.seed,
-                                       weather=self.weather, rig=cfg.rig, rate_hz=cfg.rate_hz,
-                                       epoch_ns=cfg.epoch_ns,
-                                       max_frames=cfg.max_frames or None))
+        sim_config = SimConfig(world=self.spec.world, seed=cfg.seed, weather=self.weather,
+                               rig=cfg.rig, rate_hz=cfg.rate_hz, epoch_ns=cfg.epoch_ns,
+                               max_frames=cfg.max_frames or None,
+                               render=not cfg.camera_processes)
+        self.cameras: Optional[CameraProcesses] = None
+        if cfg.camera_processes:
+            self.cameras = CameraProcesses(sim_config, output='shared')
+        else:
+            # Both cameras render here: two llvmpipe threads are 1.3-1.6x faster. Read when
+            # the GL context is made (in Simulator).
+            os.environ.setdefault('LP_NUM_THREADS', '2')
+        try:
+            self.sim = Simulator(sim_config)
+        except BaseException:
+            self._close_cameras()
+            raise
         self._pending_weather: Optional[WeatherParams] = None
         self._lock = threading.Lock()
         spec = qos.QosSpec.from_strings(cfg.qos, cfg.depth)
@@ -166,6 +189,8 @@ class SimNode(Node):
         else:
             self.get_logger().info('tf2_msgs is not installed: no /tf_static; base_link -> '
                                    'optical frames are the rig mounts (see camera_info)')
+        self._infos = {cam: messages.camera_info_msg(cfg.rig, cam, cfg.epoch_ns,
+                                                     FRAME_IDS.optical(cam)) for cam in CAMERAS}
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.frames = 0
         self.late_ns: list[int] = []
@@ -203,14 +228,17 @@ class SimNode(Node):
 
     def _publish(self, frame: SimFrame) -> None:
         stamp = frame.stamp_ns
-        rig = self.config.rig
         if self._clock_pub is not None:
             self._clock_pub.publish(messages.clock_msg(stamp))
         buf = frame.buffers
         for cam, rgb in (('left', buf.left_rgb), ('right', buf.right_rgb)):
-            frame_id = FRAME_IDS.optical(cam)
-            self._image_pubs[cam].publish(messages.image_msg(rgb, stamp, frame_id))
-            self._info_pubs[cam].publish(messages.camera_info_msg(rig, cam, stamp, frame_id))
+            # copy=False: the message points at the frame's buffer, which stays put until the
+            # next frame is requested; publish() copies it once into the C message.
+            self._image_pubs[cam].publish(
+                messages.image_msg(rgb, stamp, FRAME_IDS.optical(cam), copy=False))
+            info = self._infos[cam]
+            info.header.stamp = messages.stamp_ns_to_msg(stamp)
+            self._info_pubs[cam].publish(info)
         self._odom_pub.publish(messages.odometry_msg(
             body_ned_to_base_flu(frame.T_ned_body), stamp, FRAME_IDS.map, FRAME_IDS.base,
             twist=(frame.linear_base_mps, frame.angular_base_radps)))
@@ -249,7 +277,7 @@ class SimNode(Node):
                 if self._tf_pub is not None:
                     self._tf_pub.publish(self._tf_msg)
                 started = time.monotonic()
-                self._loop(started)
+                self._loop()
                 for pub in (*self._image_pubs.values(), self._odom_pub):
                     if rclpy.ok(context=self.context):
                         pub.wait_for_all_acked(Duration(seconds=2))
@@ -265,13 +293,24 @@ class SimNode(Node):
             spinner.join(timeout=2.0)
         return 0
 
-    def _loop(self, started: float) -> None:
+    def _frames(self):  # noqa: ANN202 - Iterator[SimFrame]
+        loop = self.config.loop
+        if self.cameras is None:
+            return self.sim.frames(loop=loop)
+        return live_frames(self.sim, self.cameras, loop=loop)
+
+    def _loop(self) -> None:
         period_s = 1.0 / self.config.rate_hz
-        for frame in self.sim.frames(loop=self.config.loop):
+        first: Optional[float] = None
+        for frame in self._frames():
             if not rclpy.ok():
                 return
+            if first is None:
+                # Pace from the first frame's readiness: filling the camera pipeline (a few
+                # renders) is start-up, not lateness.
+                first = time.monotonic()
             if self.config.realtime:
-                delay = started + frame.index * period_s - time.monotonic()
+                delay = first + frame.index * period_s - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
                 else:
@@ -281,6 +320,8 @@ class SimNode(Node):
                 pending, self._pending_weather = self._pending_weather, None
             if pending is not None:
                 self.sim.set_weather(pending)
+                if self.cameras is not None:
+                    self.cameras.set_weather(pending)  # from the next frame submitted
                 self.weather = pending
                 self.get_logger().info(f'weather now {pending.to_string()}')
 
@@ -298,8 +339,14 @@ class SimNode(Node):
         return (f'{PROG}: {self.spec.id}: published {self.frames} frames in {elapsed_s:.2f} s '
                 f'({fps:.1f} frames/s), {route}; {late}')
 
+    def _close_cameras(self) -> None:
+        if self.cameras is not None:
+            self.cameras.close()
+            self.cameras = None
+
     def destroy_node(self) -> None:
         self.sim.close()
+        self._close_cameras()
         super().destroy_node()
 
 
@@ -315,9 +362,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parse_cli(build_parser(), argv)  # --help, or exit 2 on stray arguments, before DDS starts
-    # Both cameras render in this process and nothing else competes for the cores (no PNG
-    # encoding): two llvmpipe threads are 1.3-1.6x faster. Must be set before the GL context.
-    os.environ.setdefault('LP_NUM_THREADS', '2')
     return run_node(lambda _rest: SimNode(), argv, prog=PROG)
 
 

@@ -9,6 +9,12 @@ Images are the hot path: an 800x600 rgb8 frame is 1.44 MB, and the generated mes
 hand it an ``array.array('B')`` filled with one ``frombytes`` from the numpy buffer (one
 memcpy, ~1 ms), which the setter stores as-is.  Reading goes the other way without a copy:
 ``np.frombuffer`` over the message's ``array.array``.
+
+A publisher that owns its pixel buffer until the message is sent (the live sim node, whose
+camera processes render into shared memory) can skip even that copy: ``image_msg(...,
+copy=False)`` stores a flat ``memoryview`` of the array as ``data``.  rclpy's C conversion
+takes any buffer (``PyObject_GetBuffer`` + one ``memcpy`` into the C message), so the pixels
+are then copied once between the renderer and DDS instead of twice.
 """
 
 from __future__ import annotations
@@ -86,7 +92,7 @@ def _bytes_array(buffer: np.ndarray) -> array.array:
 
 
 def image_msg(rgb: np.ndarray, stamp_ns: int, frame_id: str, *,
-              encoding: str = 'rgb8') -> Image:
+              encoding: str = 'rgb8', copy: bool = True) -> Image:
     """An ``rgb8`` (or ``bgr8``) Image from an HxWx3 uint8 array, without per-pixel Python.
 
     Args:
@@ -94,13 +100,17 @@ def image_msg(rgb: np.ndarray, stamp_ns: int, frame_id: str, *,
         stamp_ns: header stamp in integer nanoseconds.
         frame_id: the camera's optical frame.
         encoding: ``rgb8`` (default, what the player publishes) or ``bgr8`` (OpenCV order).
+        copy: False: ``data`` is a view of ``rgb`` (C-contiguous), not an ``array.array``
+            copy; publish the message before ``rgb`` changes, and do not keep it.
     """
     if encoding not in ('rgb8', 'bgr8'):
         raise ParameterError(f'image_msg: encoding {encoding!r} is not rgb8 or bgr8')
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ParameterError(
             f'image_msg: expected an HxWx3 uint8 array, got shape {rgb.shape} {rgb.dtype}')
-    return _image(rgb, stamp_ns, frame_id, encoding)
+    if not copy and not rgb.flags.c_contiguous:
+        raise ParameterError('image_msg: copy=False needs a C-contiguous array')
+    return _image(rgb, stamp_ns, frame_id, encoding, copy)
 
 
 def depth_msg(depth_m: np.ndarray, stamp_ns: int, frame_id: str) -> Image:
@@ -110,7 +120,8 @@ def depth_msg(depth_m: np.ndarray, stamp_ns: int, frame_id: str) -> Image:
     return _image(depth_m.astype(np.float32, copy=False), stamp_ns, frame_id, '32FC1')
 
 
-def _image(pixels: np.ndarray, stamp_ns: int, frame_id: str, encoding: str) -> Image:
+def _image(pixels: np.ndarray, stamp_ns: int, frame_id: str, encoding: str,
+           copy: bool = True) -> Image:
     msg = Image()
     msg.header.stamp = stamp_ns_to_msg(stamp_ns)
     msg.header.frame_id = frame_id
@@ -119,7 +130,12 @@ def _image(pixels: np.ndarray, stamp_ns: int, frame_id: str, encoding: str) -> I
     msg.is_bigendian = 0
     channels = pixels.shape[2] if pixels.ndim == 3 else 1
     msg.step = int(pixels.shape[1] * pixels.itemsize * channels)
-    msg.data = _bytes_array(pixels)
+    if copy:
+        msg.data = _bytes_array(pixels)
+    else:
+        # The generated setter would copy anything but an array.array; rclpy reads ``data``
+        # through the property and accepts any buffer, so the view goes to DDS as it is.
+        msg._data = memoryview(pixels).cast('B')
     return msg
 
 

@@ -12,31 +12,80 @@ Why the pixels are the same as in one process: a worker builds the same world fr
 (``mj_setState`` + ``mj_forward``: every pose and camera is a function of it) and renders with
 hooks that are functions of (seed, simulated time, camera pose); particles keep no state
 between frames.  ``test_camera_workers`` checks the bytes against the single-process renderer.
+
+Two outputs: ``png`` (generation: each process encodes its PNG and sends the bytes) and
+``shared`` (the live sim node: each process renders straight into a ring of RGB images in
+shared memory and sends only the frame index; the node's image messages take their ``data``
+from that ring, so the pixels are written once by the renderer and copied once, by rclpy, into
+the outgoing message: no pickling, no pipe, no intermediate array).
 """
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import replace
+from dataclasses import dataclass, replace
 import multiprocessing
 from multiprocessing.connection import Connection
+from multiprocessing.sharedctypes import RawArray
 import os
 import signal
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
 from vslam_weather_ros.errors import SceneError
-from vslam_weather_ros.sim.simulator import SimConfig
+from vslam_weather_ros.sim.simulator import SimConfig, SimFrame, Simulator
+from vslam_weather_ros.weather import WeatherParams
 
 #: llvmpipe threads per camera process: 0 renders in the calling thread, which measured
 #: fastest when every core already runs one renderer (no rasteriser threads to switch to).
 WORKER_LP_THREADS = '0'
+#: What a camera process hands back (see the module docstring).
+OUTPUTS = ('png', 'shared')
+
+
+@dataclass(frozen=True)
+class SharedImageRing:
+    """``slots`` HxWx3 uint8 images of one camera in shared memory (slot = frame index % slots).
+
+    A ``multiprocessing`` RawArray: passed to the spawned camera process at its start, backed
+    by an unlinked file, so nothing is left in /dev/shm however the processes end.
+    """
+
+    raw: Any
+    slots: int
+    height: int
+    width: int
+
+    @classmethod
+    def allocate(cls, height: int, width: int, slots: int) -> SharedImageRing:
+        return cls(RawArray('B', slots * height * width * 3), slots, height, width)
+
+    def view(self, index: int) -> np.ndarray:
+        """The image of frame ``index`` (a view: no copy)."""
+        size = self.height * self.width * 3
+        flat = np.frombuffer(self.raw, dtype=np.uint8, count=size,
+                             offset=(index % self.slots) * size)
+        return flat.reshape(self.height, self.width, 3)
+
+
+@dataclass(frozen=True)
+class StereoImages:
+    """One frame's RGB pair as views of the shared rings (``SimFrame.buffers`` of live frames).
+
+    Valid until the next frame is requested from :func:`live_frames`.
+    """
+
+    left_rgb: np.ndarray
+    right_rgb: np.ndarray
 
 
 def _serve(conn: Connection, config: SimConfig, camera: int, png_level: int,
-           write_depth: bool) -> None:
-    """Camera process: build the world, then render+encode one camera per received state."""
+           write_depth: bool, ring: SharedImageRing | None = None) -> None:
+    """Camera process: build the world, then render (+encode) one camera per received state.
+
+    A :class:`WeatherParams` message replaces the weather hooks for the frames after it.
+    """
     # Ctrl-C reaches the whole process group: the main process alone handles it (drops the
     # partial sequence, then stops us with None); a closed pipe also ends this loop.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -61,8 +110,15 @@ def _serve(conn: Connection, config: SimConfig, camera: int, png_level: int,
             message = conn.recv()
             if message is None:
                 break
+            if isinstance(message, WeatherParams):
+                sim.set_weather(message, renderer)
+                continue
             index, state = message
             sim.load_state(state)
+            if ring is not None:
+                renderer.render_camera(sim.data, camera, ring.view(index), depth)
+                conn.send((index, None, None))
+                continue
             renderer.render_camera(sim.data, camera, rgb, depth)
             rgb_png = png.encode_rgb8(rgb, png_level)
             depth_png = (png.encode_grey16(depth_to_png_mm(depth), png_level)
@@ -84,14 +140,23 @@ class CameraProcesses:
         png_level: zlib level of the RGB (and depth) PNGs.
         write_depth: also return depth PNGs (uint16 mm).
         in_flight: frames submitted ahead of the one being collected (keeps both busy).
+        output: ``png`` (:meth:`collect`) or ``shared`` (:meth:`collect_images`).
 
     Raises:
         SceneError: a process could not build its world or GL context, or failed later.
     """
 
     def __init__(self, config: SimConfig, *, png_level: int = 1, write_depth: bool = False,
-                 in_flight: int = 2) -> None:
+                 in_flight: int = 2, output: str = 'png') -> None:
+        if output not in OUTPUTS:
+            raise SceneError(f'camera processes: output {output!r} is not one of {OUTPUTS}')
         self.in_flight = max(1, in_flight)
+        self.output = output
+        # Slots: the frames in flight, the one being collected, and the one the caller still
+        # holds while the next is submitted (views stay valid until the next collect).
+        self._rings = ([SharedImageRing.allocate(config.rig.height, config.rig.width,
+                                                 self.in_flight + 2) for _ in (0, 1)]
+                       if output == 'shared' else [None, None])
         context = multiprocessing.get_context('spawn')  # no GL/EGL state inherited
         self._conns: list[Connection] = []
         self._procs: list[Any] = []
@@ -99,7 +164,8 @@ class CameraProcesses:
         for camera in (0, 1):
             ours, theirs = context.Pipe(duplex=True)
             proc = context.Process(target=_serve, name=f'camera-{camera}', daemon=True,
-                                   args=(theirs, config, camera, png_level, write_depth))
+                                   args=(theirs, config, camera, png_level, write_depth,
+                                         self._rings[camera]))
             proc.start()
             theirs.close()
             self._conns.append(ours)
@@ -135,8 +201,14 @@ class CameraProcesses:
             conn.send((index, state))
         self._queued.append(index)
 
-    def collect(self) -> tuple[int, bytes, bytes, bytes | None, bytes | None]:
-        """The oldest submitted frame: (index, left PNG, right PNG, left depth, right depth)."""
+    def set_weather(self, weather: WeatherParams) -> None:
+        """Render the frames submitted from now on under ``weather`` (hooks only, no road_*)."""
+        for conn in self._conns:
+            conn.send(weather)
+
+    def _collect(self, output: str) -> tuple[int, list[tuple[Any, ...]]]:
+        if self.output != output:
+            raise SceneError(f'camera processes give {self.output} output, not {output}')
         index = self._queued.popleft()
         out = []
         for conn in self._conns:
@@ -144,8 +216,21 @@ class CameraProcesses:
             if got[0] != index:
                 raise SceneError(f'camera process answered frame {got[0]}, expected {index}')
             out.append(got)
-        (_, left, left_depth), (_, right, right_depth) = out
+        return index, out
+
+    def collect(self) -> tuple[int, bytes, bytes, bytes | None, bytes | None]:
+        """The oldest submitted frame: (index, left PNG, right PNG, left depth, right depth)."""
+        index, ((_, left, left_depth), (_, right, right_depth)) = self._collect('png')
         return index, left, right, left_depth, right_depth
+
+    def collect_images(self) -> tuple[int, StereoImages]:
+        """The oldest submitted frame's RGB pair (``shared`` output): views, no copy.
+
+        The views stay valid until the next call (their slots are reused after that).
+        """
+        index, _ = self._collect('shared')
+        left, right = (ring.view(index) for ring in self._rings)
+        return index, StereoImages(left, right)
 
     def close(self) -> None:
         """Stop both processes (idempotent); frames still queued are dropped."""
@@ -174,4 +259,31 @@ class CameraProcesses:
         self.close()
 
 
-__all__ = ['CameraProcesses', 'WORKER_LP_THREADS']
+def live_frames(sim: Simulator, cameras: CameraProcesses, *,
+                loop: bool = False) -> Iterator[SimFrame]:
+    """``sim.frames(loop=loop)`` with the images rendered by ``cameras`` (``shared`` output).
+
+    ``sim`` steps the physics only (``render=False``); each frame's state goes to the camera
+    processes ``cameras.in_flight`` frames ahead of the one yielded, so both cores render while
+    the caller publishes.  ``frame.buffers`` is a :class:`StereoImages` (valid until the next
+    frame is requested); every other field is the simulator's own, frame for frame.
+    """
+    waiting: deque[SimFrame] = deque()
+    for frame in sim.frames(loop=loop):
+        cameras.submit(frame.index, sim.state())
+        waiting.append(frame)
+        while cameras.pending > cameras.in_flight:
+            yield _with_images(waiting.popleft(), cameras)
+    while waiting:
+        yield _with_images(waiting.popleft(), cameras)
+
+
+def _with_images(frame: SimFrame, cameras: CameraProcesses) -> SimFrame:
+    index, images = cameras.collect_images()
+    if index != frame.index:
+        raise SceneError(f'camera processes gave frame {index}, expected {frame.index}')
+    return replace(frame, buffers=images)
+
+
+__all__ = ['CameraProcesses', 'live_frames', 'OUTPUTS', 'SharedImageRing', 'StereoImages',
+           'WORKER_LP_THREADS']

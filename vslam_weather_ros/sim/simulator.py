@@ -235,11 +235,13 @@ class Simulator:
         mujoco.mj_forward(self.model, self.data)
         self.controller = RouteController(self.route)
 
-    def set_weather(self, weather: WeatherParams) -> None:
+    def set_weather(self, weather: WeatherParams, renderer: Any | None = None) -> None:
         """Change the weather of the pixels from the next frame on (live sim node).
 
         Falling particles, fog/dust and lights come from hooks and change at once; road cover
         is baked into the world's road texture, so a change of road_* needs a new simulator.
+        ``renderer`` is the one whose hooks are replaced: by default this simulator's own; a
+        camera process passes the renderer it made with :meth:`build_renderer`.
 
         Raises:
             SceneError: a road cover change (restart with the new weather instead).
@@ -249,11 +251,12 @@ class Simulator:
             if getattr(weather, name) != getattr(built, name):
                 raise SceneError(f'{name} is baked into the road texture at start-up '
                                  f'({getattr(built, name):g}); restart the simulator to change it')
-        if self._renderer is not None:
+        target = renderer if renderer is not None else self._renderer
+        if target is not None:
             scene_hooks, image_hooks = self._hook_factory(self.model, self.config.rig, weather,
                                                           self.config.seed)
-            self._renderer.scene_hooks = list(scene_hooks)
-            self._renderer.image_hooks = list(image_hooks)
+            target.scene_hooks = list(scene_hooks)
+            target.image_hooks = list(image_hooks)
         self.weather = weather
 
     def pose_ned(self) -> Pose:

@@ -63,6 +63,18 @@ def test_image_msg_copies_the_pixels() -> None:
     assert m.image_to_numpy(msg).any()
 
 
+def test_image_msg_without_copy_serialises_the_same_bytes_from_a_view() -> None:
+    rgb = _rgb()
+    view = m.image_msg(rgb, 7, 'f', copy=False)
+    copied = m.image_msg(rgb, 7, 'f')
+    assert _wire(view) == _wire(copied)  # through rclpy's C conversion and the serializer
+    rgb[:] = 0  # a view: what is published is the buffer at publish time
+    assert not m.image_to_numpy(view).any() and m.image_to_numpy(copied).any()
+    assert not m.image_to_numpy(_wire(view)).any()
+    with pytest.raises(ParameterError, match='C-contiguous'):
+        m.image_msg(_rgb(120, 320)[:, ::2], 0, 'f', copy=False)
+
+
 def test_non_contiguous_input_is_packed() -> None:
     rgb = _rgb(120, 320)[:, ::2]
     np.testing.assert_array_equal(m.image_to_numpy(_wire(m.image_msg(rgb, 0, 'f'))), rgb)

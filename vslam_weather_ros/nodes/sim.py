@@ -11,7 +11,8 @@ with ``loop:=true`` (stamps keep increasing).
 
 The weather parameters (``rain`` ... ``fog``, AirSim's names) start from the ``seq`` id's weather
 and can be changed while running (``ros2 param set /sim fog 0.75``): particles, fog/dust and
-lights follow from the next frame.  Road cover (``road_*``) is baked into the road texture and
+lights follow within three frames (the frames already handed to the camera processes keep the
+old weather).  Road cover (``road_*``) is baked into the road texture and
 other parameters shape the world or the car, so changing those needs a restart; the parameter
 service says so.  A thin adapter: every decision is in the core.
 

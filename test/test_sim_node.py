@@ -69,15 +69,22 @@ def _set(p: Probe, name: str, value: float | int) -> tuple[bool, str]:
         p.node.destroy_client(client)
 
 
-def test_streams_frames_with_ground_truth_and_clock(ros_env: dict[str, str]) -> None:
-    frames = 8
-    with probe({**STREAMS, '/clock': Clock}) as p, sim_node(
-            {'seq': 'urban_default', 'width': 320, 'height': 240, 'max_frames': frames,
-             'realtime': 'false', 'wait_for_subscribers': 1}, ros_env) as proc:
-        assert p.wait(lambda: all(p.count(t) >= frames for t in STREAMS), 60.0), \
-            {t: p.count(t) for t in STREAMS}
+def lock_step_run(topics: dict[str, type], params: dict[str, object], env: dict[str, str],
+                  frames: int) -> tuple[Probe, str]:
+    """Run the node as fast as it goes (``realtime:=false``) to its end; (probe, stdout)."""
+    with probe(topics) as p, sim_node({**params, 'max_frames': frames, 'realtime': 'false',
+                                       'wait_for_subscribers': 1}, env) as proc:
+        assert p.wait(lambda: all(p.count(t) >= frames for t in topics), 90.0), \
+            {t: p.count(t) for t in topics}
         out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
+    return p, out
+
+
+def test_streams_frames_with_ground_truth_and_clock(ros_env: dict[str, str]) -> None:
+    frames = 8
+    p, out = lock_step_run({**STREAMS, '/clock': Clock},
+                           {'seq': 'urban_default', 'width': 320, 'height': 240}, ros_env, frames)
     assert f'published {frames} frames' in out
     images = p.msgs('/stereo/left/image_raw')
     stamps = [msg_to_stamp_ns(m.header.stamp) for m in images]
@@ -116,13 +123,8 @@ def test_live_frames_are_the_bytes_generate_writes(tmp_path: Path, ros_env: dict
     expected = [seq.read_images(i) for i in range(frames)]
     topics = {t: STREAMS[t] for t in ('/stereo/left/image_raw', '/stereo/right/image_raw')}
     for parallel in ('true', 'false'):
-        with probe(topics) as p, sim_node(
-                {'seq': seq_id, 'width': width, 'height': height, 'max_frames': frames,
-                 'realtime': 'false', 'wait_for_subscribers': 1,
-                 'camera_processes': parallel}, ros_env) as proc:
-            assert p.wait(lambda: all(p.count(t) >= frames for t in topics), 90.0)
-            out, err = proc.communicate(timeout=30)
-        assert proc.returncode == 0, err
+        p, _ = lock_step_run(topics, {'seq': seq_id, 'width': width, 'height': height,
+                                      'camera_processes': parallel}, ros_env, frames)
         for cam, topic in enumerate(topics):
             got = [image_to_numpy(m) for m in p.msgs(topic)]
             for i in range(frames):
@@ -138,13 +140,8 @@ def test_lock_step_delivers_every_frame_one_period_apart(ros_env: dict[str, str]
     topics = {'/stereo/left/image_raw': STREAMS['/stereo/left/image_raw'],
               '/stereo/right/image_raw': STREAMS['/stereo/right/image_raw'],
               '/ground_truth/odom': STREAMS['/ground_truth/odom'], '/clock': Clock}
-    with probe(topics) as p, sim_node(
-            {'seq': 'terrain_default', 'width': 96, 'height': 72, 'max_frames': frames,
-             'realtime': 'false', 'wait_for_subscribers': 1}, ros_env) as proc:
-        assert p.wait(lambda: all(p.count(t) >= frames for t in topics), 90.0), \
-            {t: p.count(t) for t in topics}
-        out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, err
+    p, _ = lock_step_run(topics, {'seq': 'terrain_default', 'width': 96, 'height': 72},
+                         ros_env, frames)
     expected = [DEFAULT_EPOCH_NS + i * PERIOD_NS for i in range(frames)]
     for topic in topics:
         msgs = p.msgs(topic)

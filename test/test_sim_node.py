@@ -133,15 +133,17 @@ def test_live_frames_are_the_bytes_generate_writes(tmp_path: Path, ros_env: dict
         assert not np.array_equal(got[0], got[-1])  # frames move, not one image repeated
 
 
-def test_lock_step_delivers_every_frame_one_period_apart(ros_env: dict[str, str]) -> None:
+@pytest.mark.parametrize('parallel', ['false', 'true'])
+def test_lock_step_delivers_every_frame_one_period_apart(ros_env: dict[str, str],
+                                                         parallel: str) -> None:
     # realtime:=false publishes as fast as it renders: a sim-time consumer must still see
     # every frame, in order, 1/30 s apart, and /clock at each frame's stamp.
     frames = 45
     topics = {'/stereo/left/image_raw': STREAMS['/stereo/left/image_raw'],
               '/stereo/right/image_raw': STREAMS['/stereo/right/image_raw'],
               '/ground_truth/odom': STREAMS['/ground_truth/odom'], '/clock': Clock}
-    p, _ = lock_step_run(topics, {'seq': 'terrain_default', 'width': 96, 'height': 72},
-                         ros_env, frames)
+    p, _ = lock_step_run(topics, {'seq': 'terrain_default', 'width': 96, 'height': 72,
+                                  'camera_processes': parallel}, ros_env, frames)
     expected = [DEFAULT_EPOCH_NS + i * PERIOD_NS for i in range(frames)]
     for topic in topics:
         msgs = p.msgs(topic)

@@ -16,12 +16,15 @@ old weather).  Road cover (``road_*``) is baked into the road texture and
 other parameters shape the world or the car, so changing those needs a restart; the parameter
 service says so.  A thin adapter: every decision is in the core.
 
-Pipeline (``camera_processes:=true``, the default): this process steps the physics and
-publishes; the left and the right camera render in two camera processes, one per core, as in
-``generate`` (:func:`~vslam_weather_ros.sim.camera_workers.live_frames`), straight into shared
-memory that the image messages point at: rclpy copies each image once, into DDS.  Same pixels
-as ``generate`` for the same id and seed (tested).  ``camera_processes:=false`` renders both
-cameras here (one process, as before; for a machine with one core).
+Pipeline: by default both cameras render in this process with two llvmpipe threads (both
+cores share each image's rasterisation) and the image messages point at the renderer's
+buffers: rclpy copies each image once, into DDS.  ``camera_processes:=true`` renders the left
+and the right camera in two camera processes instead, one per core, as ``generate`` does
+(:func:`~vslam_weather_ros.sim.camera_workers.live_frames`), straight into shared memory that
+the messages point at.  With a subscriber process on the same two cores the in-process mode
+measured as fast or faster, with 3-7 ms less CPU per pair (docs/simulation.md, Live
+throughput), hence the default.  Same pixels as ``generate`` for the same id and seed either
+way (tested).
 """
 
 from __future__ import annotations
@@ -81,8 +84,8 @@ class SimNodeConfig:
         qos: ``reliable`` or ``best_effort`` for images, camera infos and odometry.
         depth: their QoS history depth.
         wait_for_subscribers: hold the first frame until an image topic has this many.
-        camera_processes: render the two cameras in two processes (one per core); false
-            renders both in the node's process.
+        camera_processes: render the two cameras in two processes (one per core, as
+            ``generate``); false (default) renders both in the node's process.
     """
 
     seq: str = 'urban_default'
@@ -99,7 +102,7 @@ class SimNodeConfig:
     qos: str = 'reliable'
     depth: int = 10
     wait_for_subscribers: int = 0
-    camera_processes: bool = True
+    camera_processes: bool = False
 
     def __post_init__(self) -> None:
         qos.QosSpec.from_strings(self.qos, self.depth)

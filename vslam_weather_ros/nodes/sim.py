@@ -22,7 +22,7 @@ buffers: rclpy copies each image once, into DDS.  ``camera_processes:=true`` ren
 and the right camera in two camera processes instead, one per core, as ``generate`` does
 (:func:`~vslam_weather_ros.sim.camera_workers.live_frames`), straight into shared memory that
 the messages point at.  With a subscriber process on the same two cores the in-process mode
-measured as fast or faster, with 3-7 ms less CPU per pair (docs/simulation.md, Live
+measured faster in 6 of 8 comparisons, with 1-9 ms less CPU per pair (docs/simulation.md, Live
 throughput), hence the default.  Same pixels as ``generate`` for the same id and seed either
 way (tested).
 """

@@ -262,7 +262,11 @@ def test_bag_source_pread_path_serves_what_rosbags_reads(tmp_path: Path) -> None
         finally:
             source.close()
         assert frames == by_reader
-        assert [len(f.items) for f in frames] == [len(source.channels)] * 4  # 5 per frame
+        # every per-frame topic in each frame; a latched /tf_static (export writes it where
+        # tf2_msgs exists) only once, with the first frame
+        latched = sum(ch.transient_local for ch in source.channels)
+        per_frame = len(source.channels) - latched
+        assert [len(f.items) for f in frames] == [per_frame + latched] + [per_frame] * 3
     source = BagFrameSource(packed)
     try:
         assert source._plan is None  # compressed chunks: the ordinary reader

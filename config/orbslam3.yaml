@@ -10,7 +10,8 @@ orbslam3:
     frame_id: map                # parent frame of /orbslam3/odom (= base_link at frame 0)
     child_frame_id: base_link
     qos: reliable                # reliable | best_effort for the image/camera_info subscriptions
-    depth: 30                    # subscription history: frames buffered while ORB-SLAM3 is busy
+    depth: 30                    # subscription history (callbacks only queue: ORB-SLAM3 runs aside)
     max_pending: 30              # unpaired images kept per camera while waiting for the other
+    queue_size: 90               # pairs queued for ORB-SLAM3 (~1 MB each at 800x600); oldest dropped
     frame_timeout_s: 60.0        # a frame unanswered this long is a hang (child killed)
     log_path: ''                 # keep ORB-SLAM3's own output here ('' = a temporary file)

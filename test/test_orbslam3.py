@@ -10,11 +10,13 @@ L=3, from a few renders of world seed 1) and one short generated ``urban_default
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
 from test.helpers import installed_executable
+from test.test_shutdown import SEQUENCES, start_group, wait_for
 import time
 
 import numpy as np
@@ -326,10 +328,101 @@ def test_node_publishes_odometry_over_dds(small_vocabulary: Path, sequence: Path
         rclpy.try_shutdown()
     print(log[-1500:])
     assert 'orbslam3 done' in log and 'tracking state OK' in log, log[-3000:]
-    assert len(got) >= 0.8 * FRAMES, (len(got), log[-3000:])
+    # Every frame reached ORB-SLAM3 (none dropped while it was busy), and a pose for nearly all.
+    assert f'orbslam3 done: {FRAMES} pairs tracked' in log, log[-3000:]
+    assert ', 0 pairs dropped ' in log and ', 0 unpaired images dropped' in log, log[-3000:]
+    assert len(got) >= 0.9 * FRAMES, (len(got), log[-3000:])
     assert got[0].header.frame_id == 'map' and got[0].child_frame_id == 'base_link'
     xs = [m.pose.pose.position.x for m in got]
     assert xs[-1] > 5.0  # the car drives forward (+x of base_link at the start)
+
+
+class _Output:
+    """A child's merged stdout/stderr, read on a thread (a full pipe must never stall it)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        import threading
+
+        self.text = ''
+        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        for line in proc.stdout:  # type: ignore[union-attr]
+            self.text += line
+
+    def join(self) -> str:
+        self._thread.join(10)
+        return self.text
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.mark.dds
+@needs_orbslam3
+@pytest.mark.parametrize('how', [*SEQUENCES, 'sigkill'])
+def test_node_stops_cleanly_and_orbslam3_is_reaped(
+        how: str, small_vocabulary: Path, sequence: Path, ros_env: dict[str, str]) -> None:
+    """Mid-stream stop of orbslam3 + a looping player in one process group, as under launch.
+
+    The group's SIGINT also reaches ORB-SLAM3's child: it must not read as a tracking failure.
+    SIGKILL of the node (no clean-up possible) must not leave ORB-SLAM3 running either.
+    """
+    procs = start_group([
+        [str(installed_executable('orbslam3')), '--vocabulary', str(small_vocabulary)],
+        [str(installed_executable('player')), '--path', str(sequence), '--loop',
+         '--wait-for-subscribers', '1']],
+        ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    out = _Output(procs[0])
+    try:
+        wait_for(lambda: 'tracking state' in out.text, 120.0, procs, 'ORB-SLAM3 never tracked')
+        child = int(out.text.split('ORB-SLAM3 started (pid ')[1].split(')')[0])
+        if how == 'sigkill':
+            procs[0].kill()
+        else:
+            SEQUENCES[how](procs)
+        codes = [p.wait(timeout=30) for p in procs[:1]]
+        if how == 'sigkill':
+            procs[1].send_signal(signal.SIGINT)
+        procs[1].communicate(timeout=30)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    log = out.join()
+    deadline = time.monotonic() + 5
+    while not _gone(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _gone(child), f'{how}: ORB-SLAM3 (pid {child}) was left running'
+    if how == 'sigkill':
+        return
+    assert codes == [0], (codes, log[-3000:])
+    assert 'Traceback' not in log and 'tracking failure' not in log, log[-3000:]
+    done = [ln for ln in log.splitlines() if ln.startswith('orbslam3 done: ')]
+    assert len(done) == 1 and ' pairs dropped ' in done[0], log[-3000:]
+
+
+def test_pair_queue_keeps_order_and_counts_what_it_drops() -> None:
+    from vslam_weather_ros.ros.stereo_pairs import PairQueue, StereoPairer
+
+    pairs = StereoPairer(max_pending=2)
+    assert pairs.add('right', 2, 'r2') is None and pairs.add('left', 1, 'l1') is None
+    assert pairs.add('left', 2, 'l2') == (2, 'l2', 'r2')
+    assert pairs.add('right', 1, 'r1') is None and pairs.late == 1  # pair 1 after pair 2
+    for stamp in (3, 4, 5):
+        assert pairs.add('left', stamp, stamp) is None
+    assert pairs.unpaired == 1  # l3 trimmed: 2 halves wait at most
+    assert pairs.add('right', 5, 'r5') == (5, 5, 'r5')
+    queue: PairQueue[int] = PairQueue(3)
+    assert [queue.put(i) for i in range(5)] == [None, None, None, 0, 1]
+    assert queue.dropped == 2 and [queue.get(0) for _ in range(4)] == [2, 3, 4, None]
 
 
 def test_the_core_never_imports_orbslam3(ros_env: dict[str, str]) -> None:

@@ -8,6 +8,16 @@ and logs each tracking-state change.  A crash or hang of ORB-SLAM3 is logged as 
 failure with the frame where it happened; the node stays up (publishing nothing more), so a
 launch or a sweep records the failure instead of losing the run.
 
+Every frame is tracked when ORB-SLAM3 keeps up on average: the subscription callbacks only
+pair the images (grey) and queue them; one worker thread feeds ORB-SLAM3 in stamp order.  The
+queue holds ``queue_size`` pairs (ORB-SLAM3's start-up, keyframe and local-BA spikes); beyond
+that the oldest pair is dropped, logged (throttled) and counted in the end line.  Stopping
+(SIGINT/SIGTERM, repeated or not, or an rclpy shutdown; :mod:`.runtime`) lets the frame in
+progress finish, kills ORB-SLAM3 if it does not answer within ``STOP_GRACE_S``, reaps it on
+every path (and the child dies with us even on SIGKILL), then prints the end line with
+:func:`~vslam_weather_ros.nodes.runtime.say`: pairs tracked, poses, pairs dropped, pairs left
+unprocessed at the stop.
+
 ``--path DIR`` / ``--seq ID`` run offline instead (no DDS): the whole sequence through the same
 child process, then a summary and ``--tum`` (``map`` -> ``base_link``) and/or ``--camera-tum``
 (left camera ``T_w_c``, ORB-SLAM3's ``CameraTrajectory.txt`` convention).
@@ -24,6 +34,7 @@ from dataclasses import dataclass, fields
 import json
 from pathlib import Path
 import sys
+import threading
 from typing import Optional, Sequence
 
 import numpy as np
@@ -32,6 +43,8 @@ from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 
 PROG = 'orbslam3'
 ODOM_TOPIC = '/orbslam3/odom'
+#: How long a stop waits for the frame in progress before the child is killed.
+STOP_GRACE_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -45,12 +58,13 @@ class Orbslam3NodeConfig:
     qos: str = 'reliable'
     depth: int = 30
     max_pending: int = 30
+    queue_size: int = 90
     frame_timeout_s: float = 60.0
     log_path: str = ''
 
     def __post_init__(self) -> None:
-        if self.max_pending < 1 or self.depth < 1:
-            raise ParameterError('parameters depth and max_pending must be >= 1')
+        if min(self.max_pending, self.depth, self.queue_size) < 1:
+            raise ParameterError('parameters depth, max_pending and queue_size must be >= 1')
         if self.frame_timeout_s <= 0:
             raise ParameterError(f'parameter frame_timeout_s: {self.frame_timeout_s} must be > 0')
         if not self.frame_id or not self.child_frame_id:
@@ -150,13 +164,16 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
 
     from vslam_weather_ros.evaluation.trajectory import optical_to_base_matrices, TumWriter
     from vslam_weather_ros.frames import Pose
-    from vslam_weather_ros.nodes.runtime import coerce_parameter
+    from vslam_weather_ros.nodes.runtime import coerce_parameter, running, say
     from vslam_weather_ros.ros import messages, qos
+    from vslam_weather_ros.ros.stereo_pairs import PairQueue, StereoPairer, TransportGaps
     from vslam_weather_ros.slam.orbslam3_runner import (
         ChildFailure, Orbslam3Process, to_gray, TRACKED)
     from vslam_weather_ros.topics import TOPICS
 
     class Orbslam3Node(Node):
+        """Callbacks only pair and queue; one worker thread feeds ORB-SLAM3 (see module doc)."""
+
         def __init__(self) -> None:
             overrides = [Parameter(f.name, value=getattr(args, f.name))
                          for f in fields(Orbslam3NodeConfig)
@@ -175,68 +192,95 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
             profile = qos.QosSpec.from_strings(self.config.qos, self.config.depth).profile()
             self._pub = self.create_publisher(Odometry, ODOM_TOPIC, qos.odometry_qos())
             self._info: dict[str, CameraInfo] = {}
-            self._pending: dict[str, dict[int, Image]] = {'left': {}, 'right': {}}
+            self._pairs = StereoPairer(self.config.max_pending)
+            self._queue = PairQueue(self.config.queue_size)
+            self._gaps = TransportGaps()
             self._proc: Optional[Orbslam3Process] = None
-            self._T_bc = None
+            self._rig = None
+            self._stopping = threading.Event()
             self.failure: Optional[ChildFailure] = None
             self.state = ''
             self.frames = 0
             self.published = 0
-            self.dropped = 0
             for cam in ('left', 'right'):
                 self.create_subscription(Image, TOPICS.image(cam),
-                                         lambda m, c=cam: self._on_image(c, m), profile)
+                                         lambda m, i, c=cam: self._on_image(c, m, i), profile)
                 self.create_subscription(CameraInfo, TOPICS.info(cam),
-                                         lambda m, c=cam: self._info.__setitem__(c, m),
-                                         profile)
+                                         lambda m, c=cam: self._on_info(c, m), profile)
+            self._worker = threading.Thread(target=self._work, name='orbslam3-feeder',
+                                            daemon=True)
+            self._worker.start()
             self.get_logger().info(
                 f'vocabulary {self.vocabulary}; waiting for {TOPICS.left_image} + '
                 f'{TOPICS.right_image} (+ camera_info); publishing {ODOM_TOPIC}')
 
+        # ---------------------------------------------------------------- executor thread
+        def _on_info(self, camera: str, msg: CameraInfo) -> None:
+            self._info[camera] = msg
+            if self._rig is None and len(self._info) == 2:
+                self._rig = messages.camera_info_to_rig(self._info['left'], self._info['right'])
+                self._queue.wake()  # the worker starts ORB-SLAM3 now
+
+        def _on_image(self, camera: str, msg: Image, info: dict) -> None:
+            missing = self._gaps.seen(camera, int(info.get('publication_sequence_number', 0)))
+            if missing:
+                self.get_logger().warning(
+                    f'{missing} {camera} image(s) lost in transport before stamp '
+                    f'{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} (the publisher '
+                    f'history moved on; raise its depth or lower the rate); '
+                    f'{self._gaps.lost} so far', throttle_duration_sec=5.0)
+            pair = self._pairs.add(camera, messages.msg_to_stamp_ns(msg.header.stamp), msg)
+            if pair is None or self.failure is not None:
+                return
+            stamp, left, right = pair
+            grey = (to_gray(messages.image_to_rgb(left)), to_gray(messages.image_to_rgb(right)))
+            dropped = self._queue.put((stamp, *grey))
+            if dropped is not None:
+                self.get_logger().warning(
+                    f'ORB-SLAM3 is behind: {self.config.queue_size} pairs queued, dropped the '
+                    f'oldest (stamp {dropped[0]} ns); {self._queue.dropped} dropped so far '
+                    f'(lower the player rate, or raise queue_size)', throttle_duration_sec=5.0)
+
+        # ---------------------------------------------------------------- worker thread
+        def _work(self) -> None:
+            """Start ORB-SLAM3 once the rig is known, then track every queued pair in order."""
+            while not self._stopping.is_set():
+                if self._rig is None or self.failure is not None:
+                    self._queue.wait(0.1)
+                    continue
+                if self._proc is None and not self._start():
+                    return
+                item = self._queue.get(0.1)
+                if item is not None:
+                    self._track(*item)
+
         def _start(self) -> bool:
-            if self._proc is not None:
-                return True
-            if 'left' not in self._info or 'right' not in self._info:
-                return False
-            rig = messages.camera_info_to_rig(self._info['left'], self._info['right'])
-            self._proc = Orbslam3Process(self.vocabulary, rig, 30.0,
+            rig = self._rig
+            self._proc = Orbslam3Process(self.vocabulary, rig, 30.0, wait=False,
                                          log_path=self.config.log_path or None,
                                          frame_timeout_s=self.config.frame_timeout_s)
-            self._rig = rig
+            try:
+                self._proc.wait_ready()
+            except ChildFailure as failure:
+                if not self._stopping.is_set():
+                    self._fail(failure, 'ORB-SLAM3 did not start')
+                return False
             self.get_logger().info(f'ORB-SLAM3 started (pid {self._proc.pid}) for '
                                    f'{rig.width}x{rig.height}, baseline {rig.baseline_m:g} m')
             return True
 
-        def _on_image(self, camera: str, msg: Image) -> None:
-            stamp = messages.msg_to_stamp_ns(msg.header.stamp)
-            mine = self._pending[camera]
-            mine[stamp] = msg
-            if all(stamp in side for side in self._pending.values()):
-                left = self._pending['left'].pop(stamp)
-                right = self._pending['right'].pop(stamp)
-                for side in self._pending.values():  # older halves can never pair now
-                    for old in [s for s in side if s < stamp]:
-                        del side[old]
-                        self.dropped += 1
-                self._track(stamp, left, right)
-            while len(mine) > self.config.max_pending:
-                del mine[min(mine)]
-                self.dropped += 1
+        def _fail(self, failure: ChildFailure, what: str) -> None:
+            self.failure = failure
+            self._queue.clear()
+            self.get_logger().error(f'{what}: {failure}; no more poses from this run')
 
-        def _track(self, stamp_ns: int, left: Image, right: Image) -> None:
-            if self.failure is not None:
-                return
+        def _track(self, stamp_ns: int, left: np.ndarray, right: np.ndarray) -> None:
+            assert self._proc is not None
             try:
-                if not self._start():
-                    self.dropped += 1
-                    return
-                reply = self._proc.track(self.frames, stamp_ns,
-                                         to_gray(messages.image_to_rgb(left)),
-                                         to_gray(messages.image_to_rgb(right)))
+                reply = self._proc.track(self.frames, stamp_ns, left, right)
             except ChildFailure as failure:
-                self.failure = failure
-                self.get_logger().error(f'tracking failure: {failure} (stamp {stamp_ns} ns); '
-                                        f'no more poses from this run')
+                if not self._stopping.is_set():  # killed by our own stop: not ORB-SLAM3's fault
+                    self._fail(failure, f'tracking failure (stamp {stamp_ns} ns)')
                 return
             self.frames += 1
             if reply.state != self.state:
@@ -249,25 +293,42 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
                 return
             T_map_base = Pose.from_matrix(  # noqa: N806
                 optical_to_base_matrices(np.linalg.inv(reply.T_cw), self._rig))
-            self._pub.publish(messages.odometry_msg(T_map_base, stamp_ns, self.config.frame_id,
-                                                    self.config.child_frame_id))
-            self.published += 1
             if self._tum is not None:
                 self._tum.write(stamp_ns, T_map_base.position, T_map_base.quat_wxyz)
+            try:
+                self._pub.publish(messages.odometry_msg(
+                    T_map_base, stamp_ns, self.config.frame_id, self.config.child_frame_id))
+            except Exception:  # noqa: BLE001 - the context went away under us (a shutdown)
+                if running(self.context):
+                    raise
+                return
+            self.published += 1
 
+        # ---------------------------------------------------------------- stop
         def destroy_node(self) -> None:
+            """Stop the worker after its frame, end and reap ORB-SLAM3, then the end line."""
+            self._stopping.set()
+            self._queue.wake()
+            self._worker.join(STOP_GRACE_S)
+            if self._worker.is_alive() and self._proc is not None:
+                self._proc.kill()  # hung, or still loading: its pending wait fails now
+                self._worker.join(STOP_GRACE_S)
             events = ''
             if self._proc is not None:
-                self._proc.close(timeout_s=5.0)  # the child ends when its socket closes
+                self._proc.close(timeout_s=STOP_GRACE_S)  # reaped on every path
                 ev = self._proc.events
                 events = (f', {ev.get("new_maps", 0)} new maps, {ev.get("loops", 0)} loops')
                 self._proc.cleanup()
             if self._tum is not None:
                 self._tum.close()
             crash = f'; {self.failure}' if self.failure else ''
-            # print, not the logger: after Ctrl-C the context (and /rosout) is already gone.
-            print(f'orbslam3 done: {self.frames} pairs, {self.published} poses published'
-                  f'{events}, {self.dropped} images dropped{crash}', flush=True)
+            q, pairs = self._queue, self._pairs
+            # say, not the logger: after Ctrl-C the context (and /rosout) is already gone.
+            say(f'orbslam3 done: {self.frames} pairs tracked, {self.published} poses published'
+                f'{events}, {q.dropped} pairs dropped (ORB-SLAM3 behind), {len(q)} left '
+                f'unprocessed at stop, {self._gaps.lost} images lost in transport, '
+                f'{pairs.unpaired} unpaired images dropped, '
+                f'{pairs.late} pairs completed too late{crash}')
             super().destroy_node()
 
     return Orbslam3Node()
@@ -279,13 +340,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(cli_args(argv))
     if args.path is not None or args.seq is not None:
         return run_offline(args)
-    from vslam_weather_ros.nodes.runtime import run_node
+    from vslam_weather_ros.nodes.runtime import fail, run_node
     from vslam_weather_ros.slam.orbslam3_runner import orbslam3_available
 
     why = orbslam3_available()
     if why:
-        print(f'{PROG}: error: {why}', file=sys.stderr, flush=True)
-        return 1
+        return fail(PROG, why)
     return run_node(lambda _rest: make_node(args), argv, prog=PROG)
 
 

@@ -11,13 +11,21 @@ Protocol on the inherited socket (``multiprocessing.connection``), parent -> chi
 ``('finish',)``.  Child -> parent: ``('ready', info)``, ``('frame', index, state, T_cw | None,
 keyframes, process_ms)``, ``('trajectory', [(t_s, T_cw as 16 floats), ...])``, or
 ``('error', message)`` for an error it could report before dying.
+
+Lifetime.  The parent alone decides when the child ends: it closes the socket (the child then
+exits at once, ``os._exit``, without ORB-SLAM3's slow and crash-prone teardown) or kills it.
+So the child ignores SIGINT/SIGTERM: a terminal's Ctrl-C reaches the whole process group, and
+a frame cut short by it would read as an ORB-SLAM3 crash.  It dies with its parent
+(``PR_SET_PDEATHSIG``), so even a SIGKILLed node leaves no ORB-SLAM3 running.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 from multiprocessing.connection import Connection
 import os
+import signal
 import sys
 import time
 from typing import Any
@@ -32,6 +40,22 @@ def _redirect_output(log_path: str) -> None:
     os.close(fd)
     sys.stdout = os.fdopen(1, 'w', buffering=1, closefd=False)
     sys.stderr = os.fdopen(2, 'w', buffering=1, closefd=False)
+
+
+#: ``prctl`` option: signal sent to this process when its parent (thread) exits.
+PR_SET_PDEATHSIG = 1
+
+
+def _tie_to_parent(parent_pid: int) -> None:
+    """Ignore the process group's stop signals; get SIGKILL when the parent dies."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the socket's EOF still ends us
+        pass
+    if parent_pid and os.getppid() != parent_pid:  # the parent died before prctl
+        os._exit(0)
 
 
 def _pose16(mat: Any) -> list[float] | None:
@@ -55,8 +79,9 @@ def serve(conn: Connection, vocabulary: str, settings: str) -> int:
     while True:
         try:
             msg = conn.recv()
-        except EOFError:
-            return 0  # the parent went away: nothing left to report to
+        except EOFError:  # the parent is done with us (or gone): nothing left to report
+            sys.stdout.flush()
+            os._exit(0)
         if msg[0] == 'finish':
             points = system.get_trajectory_points()
             conn.send(('trajectory', [(float(t), _pose16(T)) for t, T in points]))
@@ -81,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--vocabulary', required=True)
     p.add_argument('--settings', required=True)
     p.add_argument('--log', required=True)
+    p.add_argument('--parent', type=int, default=0, help='pid of the parent (0: not checked)')
     args = p.parse_args(argv)
+    _tie_to_parent(args.parent)
     _redirect_output(args.log)
     conn = Connection(args.fd)
     try:

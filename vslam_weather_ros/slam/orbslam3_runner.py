@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+import os
 from pathlib import Path
 import signal
 import socket
@@ -102,11 +103,13 @@ class Orbslam3Process:
         log_path: where ORB-SLAM3's own output goes (default: a temporary file).
         start_timeout_s: vocabulary loading and set-up (an official ORBvoc.txt takes ~10 s).
         frame_timeout_s: longest wait for one frame's answer before it counts as a hang.
+        wait: wait for ORB-SLAM3 to be ready here; ``False``: the caller calls
+            :meth:`wait_ready` (another thread may :meth:`kill` the child meanwhile).
     """
 
     def __init__(self, vocabulary: Path | str, rig: StereoRig, rate_hz: float, *,
                  log_path: Path | str | None = None, start_timeout_s: float = 300.0,
-                 frame_timeout_s: float = 60.0) -> None:
+                 frame_timeout_s: float = 60.0, wait: bool = True) -> None:
         from multiprocessing.connection import Connection
 
         from vslam_weather_ros.formats.euroc import orbslam3_settings
@@ -125,19 +128,31 @@ class Orbslam3Process:
         ours, theirs = socket.socketpair()
         cmd = [sys.executable, '-m', 'vslam_weather_ros.slam.orbslam3_child',
                '--fd', str(theirs.fileno()), '--vocabulary', str(vocabulary),
-               '--settings', str(self.settings_path), '--log', str(self.log_path)]
+               '--settings', str(self.settings_path), '--log', str(self.log_path),
+               '--parent', str(os.getpid())]
         self.proc = subprocess.Popen(cmd, pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
         theirs.close()
         self._conn = Connection(ours.detach())
         self.frames_sent = 0
         self.last_index: int | None = None
         self.events: dict[str, int] = {}
+        self.info: dict = {}
+        if wait:
+            self.wait_ready(start_timeout_s)
+
+    def wait_ready(self, timeout_s: float = 300.0) -> None:
+        """Wait until ORB-SLAM3 has loaded the vocabulary; ChildFailure if it does not."""
         try:
-            self.info = self._expect('ready', start_timeout_s, frame=None)[1]
+            self.info = self._expect('ready', timeout_s, frame=None)[1]
         except ChildFailure:
             self._conn.close()
             self._tmp.cleanup()
             raise
+
+    def kill(self) -> None:
+        """SIGKILL the child (from any thread); a pending wait then raises ChildFailure."""
+        if self.proc.poll() is None:
+            self.proc.kill()
 
     @property
     def pid(self) -> int:

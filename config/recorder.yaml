@@ -4,7 +4,7 @@ recorder:
   ros__parameters:
     out: ''                 # output name (required); both: NAME = native folder, NAME_bag = bag
     format: mcap            # mcap | native | both
-    topics: ''              # comma-separated /topic or /topic:pkg/msg/Type; '' = player topics
+    topics: ''              # comma-separated /topic or /topic:pkg/msg/Type; '' = player topics (+ /tf_static)
     qos: auto               # auto (adapt to publishers) | reliable | best_effort
     depth: 100              # subscription history depth
     compression: none       # MCAP chunk compression: none | zstd

@@ -123,15 +123,15 @@ def test_player_bag_to_recorder_keeps_bytes(source: tuple[Path, Path], tmp_path:
         code, stdout, stderr = _stop(rec, signal.SIGTERM)
     assert code == 0, stderr
     with bagfmt.open_bag(bag) as a, bagfmt.open_bag(out) as b:
-        for topic in STREAMS:
+        for topic in (*STREAMS, '/tf_static'):  # the bag's own latched rig is recorded too
             want = [m.data for m in a.messages([topic])]
             have = [m.data for m in b.messages([topic])]
-            assert have == want, topic
+            assert have == want and want, topic
     # mcap, CRC-validating, reads the zstd chunks
     files = list(out.glob('*.mcap'))
     n = sum(1 for r in StreamReader(str(files[0]), validate_crcs=True).records
             if type(r).__name__ == 'Message')
-    assert n == 6 * len(STREAMS)
+    assert n == 6 * len(STREAMS) + 1
 
 
 def test_sim_to_recorder_has_every_frame_and_native_equals_generate(

@@ -182,3 +182,39 @@ def test_player_replays_a_bags_own_tf_static_latched(tmp_path, ros_env: dict) ->
     got = _latched_from('player', ['--path', str(bag), '--loop'], ros_env)
     assert len(got) == 1, f'{len(got)} /tf_static messages (want the one latched sample)'
     assert_rig_transforms(got[0], StereoRig.paper(64, 48), 1_700_000_000_000_000_000)
+
+
+def test_recorder_keeps_the_players_tf_static_and_a_replay_latches_it(
+        tmp_path, ros_env: dict) -> None:
+    """Default topics record /tf_static with its transient-local QoS, as ``ros2 bag record``."""
+    import yaml
+
+    from test.helpers import check_complete_bag, installed_executable
+
+    seq = make_native_sequence(tmp_path / 'seq', frames=10, width=64, height=48)
+    bag = tmp_path / 'rec'
+    recorder = subprocess.Popen([str(installed_executable('recorder')), '--out', str(bag)],
+                                env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+    try:
+        player = subprocess.run([str(installed_executable('player')), '--path', str(seq),
+                                 '--wait-for-subscribers', '1'], env=ros_env,
+                                capture_output=True, text=True, timeout=120)
+        assert player.returncode == 0, player.stderr
+        time.sleep(0.5)
+    finally:
+        recorder.send_signal(signal.SIGINT)
+        out, err = recorder.communicate(timeout=30)
+    assert recorder.returncode == 0, err
+    assert 'subscribed /tf_static [tf2_msgs/msg/TFMessage] reliable transient_local' in err
+    assert check_complete_bag(bag)['/tf_static'] == 1
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    (tf,) = [t['topic_metadata'] for t in meta['topics_with_message_count']
+             if t['topic_metadata']['name'] == '/tf_static']
+    offered = tf['offered_qos_profiles']
+    offered = yaml.safe_load(offered) if isinstance(offered, str) else offered
+    assert [q['durability'] for q in offered] in (
+        [1], ['transient_local']), offered  # rosbag2 writes the enum value
+    got = _latched_from('player', ['--path', str(bag), '--loop'], ros_env)
+    assert len(got) == 1, f'{len(got)} /tf_static messages (want the one latched sample)'
+    assert_rig_transforms(got[0], StereoRig.paper(64, 48), 1_700_000_000_000_000_000)

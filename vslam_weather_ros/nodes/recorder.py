@@ -36,17 +36,31 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from vslam_weather_ros.errors import ParameterError, RecorderError
-from vslam_weather_ros.formats.bag import BagOptions, check_type, QosSpec
+from vslam_weather_ros.formats.bag import BagOptions, check_type, QosSpec, TF_MESSAGE
 from vslam_weather_ros.nodes.runtime import (fail, run_node, running, say, spin_once, STOP,
                                              stop_reason)
 from vslam_weather_ros.recording.session import FORMATS, Recorder, RecorderConfig
 from vslam_weather_ros.ros import messages
-from vslam_weather_ros.topics import TOPIC_TYPES
+from vslam_weather_ros.topics import TOPIC_TYPES, TOPICS
 
 PROG = 'recorder'
 DEFAULT_TOPICS = tuple(TOPIC_TYPES)
 #: After a stop, how long to keep taking messages DDS delivered already.
 TAKE_DELIVERED_S = 0.5
+
+
+def default_topic_types() -> dict[str, str | None]:
+    """What the player and the sim publish: the stream topics, plus ``/tf_static``.
+
+    ``/tf_static`` only where ``tf2_msgs`` imports (the subscription needs its type support;
+    the PyPI wheels lack it unless ``./scripts/setup`` generated it), like the publishers.  Its
+    offered transient-local QoS is what the bag's metadata gets (see ``_subscribe``), as with
+    ``ros2 bag record``, so a replay latches it again.
+    """
+    types: dict[str, str | None] = dict(TOPIC_TYPES)
+    if messages.tf2_msgs_available():
+        types[TOPICS.tf_static] = TF_MESSAGE
+    return types
 
 
 @dataclass(frozen=True)
@@ -57,7 +71,8 @@ class RecorderParams:
         out: output name (see ``RecorderConfig.out``); required.
         format: ``mcap``, ``native`` or ``both``.
         topics: comma-separated topics, each ``/name`` or ``/name:pkg/msg/Type``; '' = the
-            player's topics (stereo images and infos, ground-truth odometry, /clock).
+            player's topics (stereo images and infos, ground-truth odometry, /clock, and
+            /tf_static where tf2_msgs is installed).
         qos: ``auto`` (adapt to publishers), ``reliable`` or ``best_effort``.
         depth: subscription history depth (a deep queue absorbs disk hiccups).
         compression: MCAP chunk compression ``none`` or ``zstd``.
@@ -110,7 +125,7 @@ class RecorderParams:
     def topic_types(self) -> dict[str, str | None]:
         """Topic -> declared type (None: learn it from the graph)."""
         if not self.topics.strip():
-            return dict(TOPIC_TYPES)
+            return default_topic_types()
         out: dict[str, str | None] = {}
         for item in self.topics.split(','):
             item = item.strip()

@@ -13,16 +13,14 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import (DeclareLaunchArgument, EmitEvent, RegisterEventHandler,
-                            TimerAction)
+from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
-from launch.event_handlers import OnProcessExit
-from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'vslam_weather_ros'
+
 
 ARGUMENTS = [
     ('seq', 'urban_default', 'sequence id under the data root (ignored when path is set)'),
@@ -42,6 +40,17 @@ ARGUMENTS = [
     ('shutdown_when_done', 'false', 'end the whole launch when the player exits (CI)'),
     ('settle_s', '0.0', 's between the player exiting and the shutdown (consumers finish)'),
 ]
+
+
+def launch_common():  # noqa: ANN201 - the module
+    """``launch_common.py`` beside this file (installed with it into the share folder)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), 'launch_common.py')
+    spec = importlib.util.spec_from_file_location('vslam_weather_ros_launch_common', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -73,13 +82,8 @@ def generate_launch_description() -> LaunchDescription:
         ],
     )
     # Any exit ends the launch, a failed one too: a CI job must never hang on a dead player.
-    # Not when the launch is shutting down already (Ctrl-C): the settle time would only delay it.
-    settle_then_shut_down = TimerAction(
-        period=arg('settle_s'), actions=[EmitEvent(event=Shutdown(reason='playback finished'))])
-    shutdown_after_playback = RegisterEventHandler(
-        OnProcessExit(target_action=player,
-                      on_exit=lambda event, context: None if context.is_shutdown
-                      else [settle_then_shut_down]),
+    shutdown_after_playback = launch_common().shutdown_after_exit(
+        player, 'playback finished', settle_s=arg('settle_s'),
         condition=IfCondition(arg('shutdown_when_done')))
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=doc)

@@ -33,6 +33,17 @@ from launch_ros.parameter_descriptions import ParameterValue
 PACKAGE = 'vslam_weather_ros'
 
 
+def launch_common():  # noqa: ANN201 - the module
+    """``launch_common.py`` beside this file (installed with it into the share folder)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), 'launch_common.py')
+    spec = importlib.util.spec_from_file_location('vslam_weather_ros_launch_common', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def generate_launch_description() -> LaunchDescription:
     share = get_package_share_directory(PACKAGE)
     arg = LaunchConfiguration
@@ -100,6 +111,10 @@ def generate_launch_description() -> LaunchDescription:
              'use_sim_time': ParameterValue(arg('use_sim_time'), value_type=bool)},
         ],
     )
+    # The recorder is required when recording: if it dies (a bad out:=), the player would wait
+    # for it forever.
+    recorder_required = launch_common().shutdown_after_exit(
+        recorder, 'recorder exited', condition=IfCondition(arg('record')))
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=doc)
-         for name, default, doc in arguments] + [slam, recorder, player])
+         for name, default, doc in arguments] + [slam, recorder, recorder_required, player])

@@ -4,6 +4,11 @@ Starts the ``recorder`` (``config/recorder.yaml`` + the arguments below) and, wi
 ``source:=sim`` or ``source:=player``, the node that feeds it (``sim.launch.py`` /
 ``play.launch.py`` included with ``seq`` and ``use_sim_time``).  ``source:=none`` records
 whatever already runs.  Stop with Ctrl-C: the recorder closes the MCAP and the native folder.
+
+The launch also ends by itself: ``settle_s`` after the source exits (a sim with ``max_frames``
+or at the route's end, a player at the sequence's end; ``shutdown_when_done:=false`` keeps the
+recorder running), and at once when the recorder exits (e.g. it could not create ``out``):
+the source would otherwise wait for its subscriber forever.
 """
 
 import os
@@ -18,6 +23,7 @@ from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'vslam_weather_ros'
+
 #: ``source:=`` value -> the launch file that starts that publisher.
 SOURCES = {'sim': 'sim.launch.py', 'player': 'play.launch.py'}
 
@@ -30,7 +36,21 @@ ARGUMENTS = [
     ('source', 'none', 'none | sim | player: also start the node that publishes'),
     ('seq', 'urban_default', 'sequence id for source:=sim or source:=player'),
     ('use_sim_time', 'false', 'use /clock (and make the source publish it)'),
+    ('max_frames', '0', 'source:=sim: stop after N frames (0 = the whole route)'),
+    ('shutdown_when_done', 'true', 'end the launch once the source has finished'),
+    ('settle_s', '1.0', 's the recorder gets after the source exits, before the shutdown'),
 ]
+
+
+def launch_common():  # noqa: ANN201 - the module
+    """``launch_common.py`` beside this file (installed with it into the share folder)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), 'launch_common.py')
+    spec = importlib.util.spec_from_file_location('vslam_weather_ros_launch_common', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -52,10 +72,16 @@ def generate_launch_description() -> LaunchDescription:
         IncludeLaunchDescription(
             PythonLaunchDescriptionSource(os.path.join(share, 'launch', launch_file)),
             launch_arguments={'seq': arg('seq'), 'use_sim_time': arg('use_sim_time'),
-                              'wait_for_subscribers': '1'}.items(),
+                              'wait_for_subscribers': '1',
+                              'shutdown_when_done': arg('shutdown_when_done'),
+                              'settle_s': arg('settle_s'),
+                              **({'max_frames': arg('max_frames')} if kind == 'sim' else {})
+                              }.items(),
             condition=IfCondition(PythonExpression(["'", arg('source'), f"' == '{kind}'"])))
         for kind, launch_file in SOURCES.items()
     ]
+    # The recorder is required: whatever ends it (a bad out:=, a full disk) ends the launch.
+    recorder_required = launch_common().shutdown_after_exit(recorder, 'recorder exited')
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=doc)
-         for name, default, doc in ARGUMENTS] + [recorder] + sources)
+         for name, default, doc in ARGUMENTS] + [recorder, recorder_required] + sources)

@@ -3,6 +3,8 @@
 Starts the ``sim`` node (MuJoCo world + weather, the paper's route) with ``config/sim.yaml``
 and the arguments below on top.  ``use_sim_time:=true`` runs the simulation as fast as it can,
 publishing ``/clock``; consumers launched with ``use_sim_time`` then follow simulated time.
+``shutdown_when_done:=true`` ends the whole launch ``settle_s`` after the sim exits (a finite
+``max_frames`` or the route's end; ``loop`` never ends), as ``play.launch.py`` does.
 """
 
 import os
@@ -10,11 +12,13 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'vslam_weather_ros'
+
 
 ARGUMENTS = [
     ('seq', 'urban_default', 'catalog id: world + weather'),
@@ -32,7 +36,20 @@ ARGUMENTS = [
     ('left_info', '/stereo/left/camera_info', 'topic name for the left CameraInfo'),
     ('right_info', '/stereo/right/camera_info', 'topic name for the right CameraInfo'),
     ('odom', '/ground_truth/odom', 'topic name for the ground-truth odometry'),
+    ('shutdown_when_done', 'false', 'end the whole launch when the sim exits (CI)'),
+    ('settle_s', '0.0', 's between the sim exiting and the shutdown (consumers finish)'),
 ]
+
+
+def launch_common():  # noqa: ANN201 - the module
+    """``launch_common.py`` beside this file (installed with it into the share folder)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), 'launch_common.py')
+    spec = importlib.util.spec_from_file_location('vslam_weather_ros_launch_common', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -64,6 +81,9 @@ def generate_launch_description() -> LaunchDescription:
             ('/ground_truth/odom', arg('odom')),
         ],
     )
+    shutdown_after_route = launch_common().shutdown_after_exit(
+        sim, 'simulation finished', settle_s=arg('settle_s'),
+        condition=IfCondition(arg('shutdown_when_done')))
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=doc)
-         for name, default, doc in ARGUMENTS] + [sim])
+         for name, default, doc in ARGUMENTS] + [sim, shutdown_after_route])

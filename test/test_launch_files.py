@@ -22,7 +22,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_DIR = ROOT / 'launch'
 REQUIRED = ('play.launch.py', 'sim.launch.py', 'record.launch.py', 'play_with_slam.launch.py')
-ALLOWED_IMPORTS = {'os', 'launch', 'launch_ros', 'ament_index_python'}
+ALLOWED_IMPORTS = {'os', 'importlib', 'launch', 'launch_ros', 'ament_index_python'}
 OUR_TOPICS = {TOPICS.left_image, TOPICS.right_image, TOPICS.left_info, TOPICS.right_info,
               TOPICS.odom}
 #: Topics each of our executables subscribes or publishes (what a remap may rename).
@@ -207,7 +207,8 @@ def test_includes_exist_and_declare_what_they_get(launch_files: dict[str, Launch
         else:
             paths = [Path(lf.value(target)).name]
         given = lf.kwarg(call, 'launch_arguments')
-        keys = {k.value for k in given.func.value.keys} if given is not None else set()
+        keys = {k.value for k in given.func.value.keys if k is not None} \
+            if given is not None else set()  # a ** splat (per-source extras) is skipped
         for p in paths:
             assert p in launch_files, f'{name} includes missing {p}'
             missing = keys - set(launch_files[p].arguments)
@@ -267,29 +268,68 @@ def _calls(lf: LaunchFile, name: str) -> list[ast.Call]:
         getattr(n.func, 'id', None) == name or getattr(n.func, 'attr', None) == name)]
 
 
-def test_playback_end_can_shut_the_launch_down(launch_files: dict[str, LaunchFile]) -> None:
-    """play.launch.py: OnProcessExit(player) -> TimerAction(settle_s) -> Shutdown, if asked.
+def _shutdown_rules(lf: LaunchFile) -> dict[str, ast.Call]:
+    """``launch_common().shutdown_after_exit(<node>, ...)`` calls, by the node's executable."""
+    rules = {}
+    for call in _calls(lf, 'shutdown_after_exit'):
+        target = call.args[0]
+        assert isinstance(target, ast.Name)
+        (assign,) = [n for n in ast.walk(lf.tree) if isinstance(n, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == target.id for t in n.targets)]
+        rules[lf.value(lf.kwarg(assign.value, 'executable'))] = call
+    return rules
+
+
+def test_the_shared_rule_shuts_the_launch_down_after_an_exit() -> None:
+    """launch_common.py: OnProcessExit(process) -> TimerAction(settle_s) -> Shutdown."""
+    lf = LaunchFile.read(LAUNCH_DIR / 'launch_common.py')
+    (on_exit,) = _calls(lf, 'OnProcessExit')
+    assert isinstance(lf.kwarg(on_exit, 'target_action'), ast.Name)
+    (timer,) = _calls(lf, 'TimerAction')
+    assert getattr(lf.kwarg(timer, 'period'), 'id', None) == 'settle_s'
+    (emit,) = _calls(lf, 'EmitEvent')
+    assert getattr(lf.kwarg(emit, 'event').func, 'id', None) == 'Shutdown'
+
+
+@pytest.mark.parametrize('name,executable', [('play.launch.py', 'player'),
+                                             ('sim.launch.py', 'sim')])
+def test_a_finite_source_can_shut_the_launch_down(launch_files: dict[str, LaunchFile],
+                                                  name: str, executable: str) -> None:
+    """The player's (sim's) exit -> settle_s -> Shutdown, if shutdown_when_done.
 
     Without it ``play_with_slam`` never ended (the SLAM node and the recorder kept running) and
-    a CI job hung until killed, leaving the bag unfinished.
+    a CI job hung until killed, leaving the bag unfinished; ``record.launch.py source:=sim``
+    likewise.
     """
-    lf = launch_files['play.launch.py']
-    (handler,) = _calls(lf, 'RegisterEventHandler')
-    condition = lf.kwarg(handler, 'condition')
+    lf = launch_files[name]
+    rule = _shutdown_rules(lf)[executable]
+    condition = lf.kwarg(rule, 'condition')
     assert isinstance(condition, ast.Call) and condition.func.id == 'IfCondition'
     assert lf.value(condition.args[0]) == ('$', 'shutdown_when_done')
     assert lf.arguments['shutdown_when_done'] == 'false'  # plain playback: unchanged
-    (on_exit,) = _calls(lf, 'OnProcessExit')
-    target = lf.kwarg(on_exit, 'target_action')
-    assert isinstance(target, ast.Name)
-    (player_assign,) = [n for n in ast.walk(lf.tree) if isinstance(n, ast.Assign) and any(
-        isinstance(t, ast.Name) and t.id == target.id for t in n.targets)]
-    assert lf.value(lf.kwarg(player_assign.value, 'executable')) == 'player'
-    (timer,) = _calls(lf, 'TimerAction')
-    assert lf.value(lf.kwarg(timer, 'period')) == ('$', 'settle_s')
+    assert lf.value(lf.kwarg(rule, 'settle_s')) == ('$', 'settle_s')
     assert float(lf.arguments['settle_s']) >= 0
-    (emit,) = _calls(lf, 'EmitEvent')
-    assert getattr(lf.kwarg(emit, 'event').func, 'id', None) == 'Shutdown'
+
+
+@pytest.mark.parametrize('name', ['record.launch.py', 'play_with_slam.launch.py'])
+def test_the_recorder_is_required(launch_files: dict[str, LaunchFile], name: str) -> None:
+    """A recorder that dies (bad out:=) ends the launch: the source would wait forever."""
+    rule = _shutdown_rules(launch_files[name])['recorder']
+    assert lf_settle(rule) is None  # at once
+
+
+def lf_settle(rule: ast.Call) -> ast.AST | None:
+    return next((k.value for k in rule.keywords if k.arg == 'settle_s'), None)
+
+
+def test_record_ends_after_its_source(launch_files: dict[str, LaunchFile]) -> None:
+    lf = launch_files['record.launch.py']
+    assert lf.arguments['shutdown_when_done'] == 'true'
+    (include,) = lf.includes
+    given = lf.kwarg(include, 'launch_arguments').func.value
+    passed = {k.value: lf.value(v) for k, v in zip(given.keys, given.values) if k is not None}
+    assert passed['shutdown_when_done'] == ('$', 'shutdown_when_done')
+    assert passed['settle_s'] == ('$', 'settle_s')
 
 
 def test_play_with_slam_ends_by_itself_after_a_settle_time(

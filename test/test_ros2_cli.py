@@ -70,3 +70,33 @@ def test_sim_launch_renders_and_ends() -> None:
     assert 'published 3 frames' in output, output
     assert re.search(r'\[sim-1\]: process has finished cleanly', output), output
     assert 'Traceback' not in output and 'tf2_msgs is not installed' not in output, output
+
+
+@pytest.mark.render
+def test_record_launch_with_a_finite_sim_ends_by_itself(tmp_path: Path) -> None:
+    """``record.launch.py source:=sim`` ends after the sim's last frame, with a complete bag."""
+    from test.helpers import check_complete_bag
+
+    out = tmp_path / 'rec_sim'
+    result = run_ros2('launch', 'vslam_weather_ros', 'record.launch.py', 'source:=sim',
+                      'max_frames:=3', f'out:={out}', 'settle_s:=0.5', timeout=180)
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output
+    assert 'published 3 frames' in output and 'Traceback' not in output, output
+    per_topic = check_complete_bag(out)
+    assert per_topic['/stereo/left/image_raw'] == 3 and per_topic['/tf_static'] == 1, per_topic
+
+
+def test_record_launch_ends_with_an_error_when_the_recorder_dies(tmp_path: Path) -> None:
+    """A bad ``out:=`` kills the recorder at start; the player must not wait for it forever."""
+    env = {**require_ros2_cli(), 'VSLAM_WEATHER_DATA': str(tmp_path)}
+    make_native_sequence(tmp_path / 'urban_default', frames=5, width=64, height=48)
+    result = subprocess.run(
+        [*ros2_command(), 'launch', 'vslam_weather_ros', 'record.launch.py', 'source:=player',
+         f'out:={tmp_path / "missing" / "x"}'], env=env, capture_output=True, text=True,
+        timeout=90)
+    output = result.stdout + result.stderr
+    assert result.returncode == 1, output
+    assert 'recorder: error: cannot record to' in output, output
+    assert 'recorder-1 exited with code 1' in output and 'Traceback' not in output, output
+    assert re.search(r'\[player-2\]: process has finished cleanly', output), output

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -407,6 +408,38 @@ def test_node_stops_cleanly_and_orbslam3_is_reaped(
     assert 'Traceback' not in log and 'tracking failure' not in log, log[-3000:]
     done = [ln for ln in log.splitlines() if ln.startswith('orbslam3 done: ')]
     assert len(done) == 1 and ' pairs dropped ' in done[0], log[-3000:]
+
+
+@pytest.mark.dds
+@needs_orbslam3
+def test_a_node_that_cannot_keep_up_drops_counted_and_logged(
+        small_vocabulary: Path, sequence: Path, ros_env: dict[str, str]) -> None:
+    """Player as fast as it can, a 2-pair queue: drops are logged and in the end line."""
+    procs = start_group([
+        [str(installed_executable('orbslam3')), '--vocabulary', str(small_vocabulary),
+         '--ros-args', '-p', 'queue_size:=2'],
+        [str(installed_executable('player')), '--path', str(sequence), '--rate', '0',
+         '--wait-for-subscribers', '1']],
+        ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    out = _Output(procs[0])
+    try:
+        assert procs[1].wait(timeout=120) == 0
+        time.sleep(2.0)
+        procs[0].send_signal(signal.SIGINT)
+        assert procs[0].wait(timeout=30) == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    log = out.join()
+    (done,) = [ln for ln in log.splitlines() if ln.startswith('orbslam3 done: ')]
+    numbers = dict((what, int(n)) for n, what in re.findall(
+        r'(\d+) (pairs tracked|pairs dropped|left unprocessed)', done))
+    print(done)
+    assert numbers['pairs dropped'] > 0, done
+    assert sum(numbers.values()) <= FRAMES, done
+    assert 'ORB-SLAM3 is behind: 2 pairs queued, dropped the oldest' in log, log[-3000:]
 
 
 def test_pair_queue_keeps_order_and_counts_what_it_drops() -> None:

@@ -20,6 +20,7 @@ everything running until Ctrl-C).
 """
 
 import os
+import runpy
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
@@ -33,15 +34,9 @@ from launch_ros.parameter_descriptions import ParameterValue
 PACKAGE = 'vslam_weather_ros'
 
 
-def launch_common():  # noqa: ANN201 - the module
-    """``launch_common.py`` beside this file (installed with it into the share folder)."""
-    import importlib.util
-
-    path = os.path.join(os.path.dirname(__file__), 'launch_common.py')
-    spec = importlib.util.spec_from_file_location('vslam_weather_ros_launch_common', path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def launch_common() -> dict:
+    """The rules in ``launch_common.py`` beside this file (installed with it)."""
+    return runpy.run_path(os.path.join(os.path.dirname(__file__), 'launch_common.py'))
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -78,10 +73,12 @@ def generate_launch_description() -> LaunchDescription:
         launch_arguments={'seq': arg('seq'), 'path': arg('path'), 'data_root': arg('data_root'),
                           'rate': arg('rate'), 'use_sim_time': arg('use_sim_time'),
                           'wait_for_subscribers': '1',
-                          # the recorder subscribes after the SLAM node: don't start without it
+                          # Neither without the SLAM node (it may load or even train its
+                          # vocabulary first) nor without the recorder, which subscribes after it.
                           'wait_for_topics': PythonExpression(
-                              ["'/ground_truth/odom' if '", arg('record'),
-                               "'.lower() == 'true' else ''"]),
+                              ["'/stereo/left/image_raw,/stereo/right/image_raw' + "
+                               "(',/ground_truth/odom' if '", arg('record'),
+                               "'.lower() == 'true' else '')"]),
                           'shutdown_when_done': arg('shutdown_when_done'),
                           'settle_s': arg('slam_settle_s')}.items())
     slam = Node(
@@ -111,10 +108,12 @@ def generate_launch_description() -> LaunchDescription:
              'use_sim_time': ParameterValue(arg('use_sim_time'), value_type=bool)},
         ],
     )
-    # The recorder is required when recording: if it dies (a bad out:=), the player would wait
-    # for it forever.
-    recorder_required = launch_common().shutdown_after_exit(
+    # The recorder (when recording) and the SLAM node are required: if one dies (a bad out:=, a
+    # SLAM that cannot start), the player would wait for it forever.
+    recorder_required = launch_common()['shutdown_after_exit'](
         recorder, 'recorder exited', condition=IfCondition(arg('record')))
+    slam_required = launch_common()['shutdown_after_exit'](slam, 'SLAM node exited')
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=doc)
-         for name, default, doc in arguments] + [slam, recorder, recorder_required, player])
+         for name, default, doc in arguments] +
+        [slam, slam_required, recorder, recorder_required, player])

@@ -22,7 +22,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_DIR = ROOT / 'launch'
 REQUIRED = ('play.launch.py', 'sim.launch.py', 'record.launch.py', 'play_with_slam.launch.py')
-ALLOWED_IMPORTS = {'os', 'importlib', 'launch', 'launch_ros', 'ament_index_python'}
+ALLOWED_IMPORTS = {'os', 'runpy', 'launch', 'launch_ros', 'ament_index_python'}
 OUR_TOPICS = {TOPICS.left_image, TOPICS.right_image, TOPICS.left_info, TOPICS.right_info,
               TOPICS.odom}
 #: Topics each of our executables subscribes or publishes (what a remap may rename).
@@ -268,10 +268,14 @@ def _calls(lf: LaunchFile, name: str) -> list[ast.Call]:
         getattr(n.func, 'id', None) == name or getattr(n.func, 'attr', None) == name)]
 
 
+RULE = 'shutdown_after_exit'
+
+
 def _shutdown_rules(lf: LaunchFile) -> dict[str, ast.Call]:
-    """``launch_common().shutdown_after_exit(<node>, ...)`` calls, by the node's executable."""
+    """``launch_common()['shutdown_after_exit'](<node>, ...)`` calls, by the node's executable."""
     rules = {}
-    for call in _calls(lf, 'shutdown_after_exit'):
+    for call in [n for n in ast.walk(lf.tree) if isinstance(n, ast.Call) and isinstance(
+            n.func, ast.Subscript) and getattr(n.func.slice, 'value', '') == RULE]:
         target = call.args[0]
         assert isinstance(target, ast.Name)
         (assign,) = [n for n in ast.walk(lf.tree) if isinstance(n, ast.Assign) and any(
@@ -342,3 +346,16 @@ def test_play_with_slam_ends_by_itself_after_a_settle_time(
     passed = {k.value: lf.value(v) for k, v in zip(given.keys, given.values)}
     assert passed['shutdown_when_done'] == ('$', 'shutdown_when_done')
     assert passed['settle_s'] == ('$', 'slam_settle_s')
+
+
+def test_play_with_slam_waits_for_and_requires_the_slam_node(
+        launch_files: dict[str, LaunchFile]) -> None:
+    """The player must not play to nobody while the SLAM node still loads its vocabulary."""
+    lf = launch_files['play_with_slam.launch.py']
+    assert ('$', 'slam_executable') in _shutdown_rules(lf)
+    (include,) = lf.includes
+    given = lf.kwarg(include, 'launch_arguments').func.value
+    (topics,) = [v for k, v in zip(given.keys, given.values) if k.value == 'wait_for_topics']
+    text = ''.join(e.value for e in ast.walk(topics) if isinstance(e, ast.Constant) and
+                   isinstance(e.value, str))
+    assert TOPICS.left_image in text and TOPICS.right_image in text, text

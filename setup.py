@@ -29,7 +29,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (os.path.join('share', PACKAGE, 'launch'), glob('launch/*.launch.py') + ['launch/launch_common.py']),
+        (os.path.join('share', PACKAGE, 'launch'),
+         glob('launch/*.launch.py') + ['launch/launch_common.py']),
         (os.path.join('share', PACKAGE, 'config'), glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],

@@ -442,6 +442,30 @@ def test_a_node_that_cannot_keep_up_drops_counted_and_logged(
     assert 'ORB-SLAM3 is behind: 2 pairs queued, dropped the oldest' in log, log[-3000:]
 
 
+@pytest.mark.dds
+@needs_orbslam3
+def test_a_stop_while_the_node_trains_its_vocabulary_ends_it_at_once(
+        tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """No cached vocabulary: the node trains one (30 s+); launch's SIGINT must not wait for it."""
+    node = subprocess.Popen([str(installed_executable('orbslam3'))], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True,
+                            env={**ros_env, 'XDG_CACHE_HOME': str(tmp_path)})
+    time.sleep(4.0)  # rendering the training images
+    assert node.poll() is None
+    node.send_signal(signal.SIGINT)
+    started = time.monotonic()
+    try:
+        log, _ = node.communicate(timeout=10)
+    finally:
+        if node.poll() is None:
+            node.kill()
+            node.communicate()
+    assert node.returncode == 0 and time.monotonic() - started < 3.0, log[-2000:]
+    assert 'stopped while building the vocabulary' in log and 'Traceback' not in log, log
+    assert 'orbslam3 done: 0 pairs tracked' in log, log
+    assert not list(tmp_path.rglob('*.txt')), 'a half-built vocabulary was left in the cache'
+
+
 def test_pair_queue_keeps_order_and_counts_what_it_drops() -> None:
     from vslam_weather_ros.ros.stereo_pairs import PairQueue, StereoPairer
 

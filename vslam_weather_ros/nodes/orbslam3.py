@@ -35,7 +35,7 @@ import json
 from pathlib import Path
 import sys
 import threading
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -104,6 +104,51 @@ def _vocabulary(args: argparse.Namespace, say: object = None) -> Path:
 
     return resolve_vocabulary(getattr(args, 'vocabulary', None) or None,
                               params_from_args(args), progress=say)
+
+
+def _train_ignoring_ctrl_c(params: object) -> None:
+    """The training child: the group's Ctrl-C is its parent's business (no traceback here)."""
+    import signal
+
+    from vslam_weather_ros.slam.vocabulary import ensure_vocabulary
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ensure_vocabulary(params)  # type: ignore[arg-type]
+
+
+def _vocabulary_unless_stopped(args: argparse.Namespace, say: Callable[[str], None]
+                               ) -> Optional[Path]:
+    """:func:`_vocabulary`, training in a child process that a stop request ends at once.
+
+    Training happens in the node when no vocabulary is cached for the current worlds (30 s
+    or more); waited for in the main thread, it left ``ros2 launch``'s SIGINT unanswered until
+    its SIGKILL.  A child (not a thread: MuJoCo's EGL context crashed the interpreter's exit)
+    is killed on a stop; it writes the cache via a temporary name, so nothing half-built is
+    left.  Returns None when stopped.
+    """
+    import multiprocessing
+
+    from vslam_weather_ros.cli.vocabulary import params_from_args
+    from vslam_weather_ros.nodes.runtime import running, SPIN_STEP_S
+    from vslam_weather_ros.slam.vocabulary import cache_dir
+
+    params = params_from_args(args)
+    if getattr(args, 'vocabulary', None) or (cache_dir() / params.cache_name()).is_file():
+        return _vocabulary(args, say)  # a user's file (checked) or the cached one: quick
+    say(f'no cached vocabulary {params.cache_name()}: training it (once per world version)')
+    child = multiprocessing.get_context('spawn').Process(
+        target=_train_ignoring_ctrl_c, args=(params,), name='vocabulary', daemon=True)
+    child.start()
+    while child.is_alive():
+        if not running():
+            child.kill()
+            child.join()
+            return None
+        child.join(SPIN_STEP_S)
+    if child.exitcode != 0:
+        raise ParameterError(f'training the vocabulary failed (exit code {child.exitcode}); '
+                             f'try `vocabulary` on its own, or give --vocabulary FILE')
+    return _vocabulary(args, say)
 
 
 def _refuse_existing(*paths: Optional[str]) -> None:
@@ -187,7 +232,7 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
                                                   type(f.default))
             self.config = Orbslam3NodeConfig(**values)
             args.vocabulary = self.config.vocabulary
-            self.vocabulary = _vocabulary(args, lambda m: self.get_logger().info(m))
+            self.vocabulary = _vocabulary_unless_stopped(args, self.get_logger().info)
             self._tum = TumWriter(self.config.tum_path) if self.config.tum_path else None
             profile = qos.QosSpec.from_strings(self.config.qos, self.config.depth).profile()
             self._pub = self.create_publisher(Odometry, ODOM_TOPIC, qos.odometry_qos())
@@ -202,6 +247,10 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
             self.state = ''
             self.frames = 0
             self.published = 0
+            self._worker: Optional[threading.Thread] = None
+            if self.vocabulary is None:
+                self.get_logger().info('stopped while building the vocabulary')
+                return
             for cam in ('left', 'right'):
                 self.create_subscription(Image, TOPICS.image(cam),
                                          lambda m, i, c=cam: self._on_image(c, m, i), profile)
@@ -309,10 +358,11 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
             """Stop the worker after its frame, end and reap ORB-SLAM3, then the end line."""
             self._stopping.set()
             self._queue.wake()
-            self._worker.join(STOP_GRACE_S)
-            if self._worker.is_alive() and self._proc is not None:
-                self._proc.kill()  # hung, or still loading: its pending wait fails now
+            if self._worker is not None:
                 self._worker.join(STOP_GRACE_S)
+                if self._worker.is_alive() and self._proc is not None:
+                    self._proc.kill()  # hung, or still loading: its pending wait fails now
+                    self._worker.join(STOP_GRACE_S)
             events = ''
             if self._proc is not None:
                 self._proc.close(timeout_s=STOP_GRACE_S)  # reaped on every path

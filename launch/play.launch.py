@@ -10,6 +10,7 @@ and returns, so a CI job ends by itself.
 """
 
 import os
+import runpy
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
@@ -42,15 +43,9 @@ ARGUMENTS = [
 ]
 
 
-def launch_common():  # noqa: ANN201 - the module
-    """``launch_common.py`` beside this file (installed with it into the share folder)."""
-    import importlib.util
-
-    path = os.path.join(os.path.dirname(__file__), 'launch_common.py')
-    spec = importlib.util.spec_from_file_location('vslam_weather_ros_launch_common', path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def launch_common() -> dict:
+    """The rules in ``launch_common.py`` beside this file (installed with it)."""
+    return runpy.run_path(os.path.join(os.path.dirname(__file__), 'launch_common.py'))
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -82,7 +77,7 @@ def generate_launch_description() -> LaunchDescription:
         ],
     )
     # Any exit ends the launch, a failed one too: a CI job must never hang on a dead player.
-    shutdown_after_playback = launch_common().shutdown_after_exit(
+    shutdown_after_playback = launch_common()['shutdown_after_exit'](
         player, 'playback finished', settle_s=arg('settle_s'),
         condition=IfCondition(arg('shutdown_when_done')))
     return LaunchDescription(

@@ -12,6 +12,7 @@ the source would otherwise wait for its subscriber forever.
 """
 
 import os
+import runpy
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
@@ -42,15 +43,9 @@ ARGUMENTS = [
 ]
 
 
-def launch_common():  # noqa: ANN201 - the module
-    """``launch_common.py`` beside this file (installed with it into the share folder)."""
-    import importlib.util
-
-    path = os.path.join(os.path.dirname(__file__), 'launch_common.py')
-    spec = importlib.util.spec_from_file_location('vslam_weather_ros_launch_common', path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def launch_common() -> dict:
+    """The rules in ``launch_common.py`` beside this file (installed with it)."""
+    return runpy.run_path(os.path.join(os.path.dirname(__file__), 'launch_common.py'))
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -81,7 +76,7 @@ def generate_launch_description() -> LaunchDescription:
         for kind, launch_file in SOURCES.items()
     ]
     # The recorder is required: whatever ends it (a bad out:=, a full disk) ends the launch.
-    recorder_required = launch_common().shutdown_after_exit(recorder, 'recorder exited')
+    recorder_required = launch_common()['shutdown_after_exit'](recorder, 'recorder exited')
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=doc)
          for name, default, doc in ARGUMENTS] + [recorder, recorder_required] + sources)

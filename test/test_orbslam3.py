@@ -17,7 +17,7 @@ import signal
 import subprocess
 import sys
 from test.helpers import installed_executable
-from test.test_shutdown import SEQUENCES, start_group, wait_for
+from test.test_shutdown import EXTERNAL_SHUTDOWN, SEQUENCES, start_group, wait_for
 import time
 
 import numpy as np
@@ -464,6 +464,18 @@ def test_a_stop_while_the_node_trains_its_vocabulary_ends_it_at_once(
     assert 'stopped while building the vocabulary' in log and 'Traceback' not in log, log
     assert 'orbslam3 done: 0 pairs tracked' in log, log
     assert not list(tmp_path.rglob('*.txt')), 'a half-built vocabulary was left in the cache'
+
+
+@pytest.mark.dds
+@needs_orbslam3
+def test_an_external_rclpy_shutdown_ends_the_node_cleanly(
+        small_vocabulary: Path, ros_env: dict[str, str]) -> None:
+    script = EXTERNAL_SHUTDOWN.format(module='orbslam3', delay=2.0)
+    done = subprocess.run([sys.executable, '-c', script, '--vocabulary', str(small_vocabulary)],
+                          env=ros_env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert 'Traceback' not in done.stdout + done.stderr, done.stderr
+    assert 'orbslam3 done: 0 pairs tracked' in done.stdout, done.stdout
 
 
 def test_pair_queue_keeps_order_and_counts_what_it_drops() -> None:

@@ -488,7 +488,8 @@ def test_pair_queue_keeps_order_and_counts_what_it_drops() -> None:
     for stamp in (3, 4, 5):
         assert pairs.add('left', stamp, stamp) is None
     assert pairs.unpaired == 1  # l3 trimmed: 2 halves wait at most
-    assert pairs.add('right', 5, 'r5') == (5, 5, 'r5')
+    assert pairs.waiting == 2 and pairs.add('right', 5, 'r5') == (5, 5, 'r5')
+    assert pairs.waiting == 1  # l4: never completed, counted as unpaired at the end
     queue: PairQueue[int] = PairQueue(3)
     assert [queue.put(i) for i in range(5)] == [None, None, None, 0, 1]
     assert queue.dropped == 2 and [queue.get(0) for _ in range(4)] == [2, 3, 4, None]

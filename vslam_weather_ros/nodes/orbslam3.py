@@ -377,7 +377,7 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
             say(f'orbslam3 done: {self.frames} pairs tracked, {self.published} poses published'
                 f'{events}, {q.dropped} pairs dropped (ORB-SLAM3 behind), {len(q)} left '
                 f'unprocessed at stop, {self._gaps.lost} images lost in transport, '
-                f'{pairs.unpaired} unpaired images dropped, '
+                f'{pairs.unpaired + pairs.waiting} unpaired images dropped, '
                 f'{pairs.late} pairs completed too late{crash}')
             super().destroy_node()
 

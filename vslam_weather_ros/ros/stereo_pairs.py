@@ -28,6 +28,11 @@ class StereoPairer:
         self.unpaired = 0  # halves whose partner never came (trimmed)
         self.late = 0  # pairs completed after a newer one was emitted
 
+    @property
+    def waiting(self) -> int:
+        """Halves still waiting for their partner (at the end: never paired)."""
+        return sum(len(side) for side in self._pending.values())
+
     def add(self, camera: str, stamp_ns: int, msg: Any) -> Optional[tuple[int, Any, Any]]:
         """The completed ``(stamp, left, right)``, or None (waiting, or too late)."""
         self._pending[camera][stamp_ns] = msg

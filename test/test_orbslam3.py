@@ -206,6 +206,41 @@ def test_offline_orbslam3_tracks_a_generated_sequence(small_vocabulary: Path, se
     assert abs(other['paper_mean_error_m'] - metrics['paper_mean_error_m']) < 1e-6
 
 
+LOOP_FREE_FRAMES = 300
+
+
+@needs_orbslam3
+def test_no_false_loop_closure_on_a_stretch_that_never_revisits_a_place(
+        small_vocabulary: Path, tmp_path_factory: pytest.TempPathFactory,
+        ros_env: dict[str, str]) -> None:
+    """A loop closure on a route stretch that revisits no place is perceptual aliasing.
+
+    Before the worlds were de-aliased (terrain ground texture every 22.5 m, road every 20 m),
+    ORB-SLAM3 with this very vocabulary closed 1 and 2 false loops in two runs over these 300
+    frames of terrain_dust_50 at 800x600 (urban_fog_100: 1 and 1); with the full k=10 L=5
+    vocabulary 2-3 per run, each a pose jump of a texture period.  On today's worlds: 0 in
+    every run (2 with this vocabulary, 2 with the full one; urban_fog_100 likewise).
+    """
+    from vslam_weather_ros.evaluation.trajectory import read_native_ground_truth
+    from vslam_weather_ros.slam.orbslam3_runner import run_sequence
+
+    root = tmp_path_factory.mktemp('loopfree')
+    res = subprocess.run([str(installed_executable('generate')), '--seq', 'terrain_dust_50',
+                          '--out', str(root), '--max-frames', str(LOOP_FREE_FRAMES),
+                          '--no-progress'], capture_output=True, text=True, env=ros_env,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    path = root / 'terrain_dust_50'
+    gt = read_native_ground_truth(path).positions_m
+    apart = np.linalg.norm(gt[:, None, :2] - gt[None, :, :2], axis=-1)
+    far_in_time = np.abs(np.subtract.outer(np.arange(len(gt)), np.arange(len(gt)))) > 90
+    assert apart[far_in_time].min() > 10.0, 'the stretch must not revisit a place'
+    run, _ = run_sequence(path, small_vocabulary)
+    print(run.summary())
+    assert run.failure is None and run.tracked >= LOOP_FREE_FRAMES - 2, run.summary()
+    assert run.events.get('loops', 0) == 0 and run.events.get('new_maps', 0) == 0, run.summary()
+
+
 @needs_orbslam3
 def test_a_crash_in_the_child_is_a_tracking_failure(small_vocabulary: Path,
                                                     sequence: Path) -> None:

@@ -258,3 +258,19 @@ def test_road_cover_on_terrain_is_refused() -> None:
     with pytest.raises(VslamWeatherError, match='terrain has no roads'):
         config.sequence(WeatherParams(rain=0.5, road_wetness=0.25))
     assert config.sequence(WeatherParams(rain=0.5)).weather.rain == 0.5
+
+
+def test_camera_processes_auto_follows_what_is_in_the_air() -> None:
+    def weather(seq_id: str) -> WeatherParams:
+        return SimNodeConfig(seq=seq_id).sequence(None).weather
+
+    auto = SimNodeConfig()
+    assert not auto.use_camera_processes(weather('urban_default'))
+    assert not auto.use_camera_processes(WeatherParams(road_wetness=1.0))  # texture only
+    for seq_id in ('urban_rain_100', 'urban_snow_25', 'terrain_dust_100', 'urban_fog_25'):
+        assert auto.use_camera_processes(weather(seq_id)), seq_id
+    assert SimNodeConfig(camera_processes='true').use_camera_processes(weather('urban_default'))
+    assert not SimNodeConfig(camera_processes='false').use_camera_processes(
+        weather('urban_rain_100'))
+    with pytest.raises(ParameterError, match="camera_processes: 'yes' is not one of auto"):
+        SimNodeConfig(camera_processes='yes')

@@ -61,6 +61,7 @@ from vslam_weather_ros.topics import FRAME_IDS, TOPICS
 from vslam_weather_ros.weather import PARAMETER_NAMES, WeatherParams
 
 PROG = 'sim'
+CAMERA_PROCESS_MODES = ('auto', 'true', 'false')
 
 
 @dataclass(frozen=True)
@@ -84,8 +85,12 @@ class SimNodeConfig:
         qos: ``reliable`` or ``best_effort`` for images, camera infos and odometry.
         depth: their QoS history depth.
         wait_for_subscribers: hold the first frame until an image topic has this many.
-        camera_processes: render the two cameras in two processes (one per core, as
-            ``generate``); false (default) renders both in the node's process.
+        camera_processes: ``true`` renders the two cameras in two processes (one per core,
+            as ``generate``), ``false`` both in the node's process (two llvmpipe threads);
+            ``auto`` (default) picks processes when the weather has anything airborne (its
+            per-image passes then use both cores: 29-31 vs 22-25 pairs/s at 30 Hz for
+            urban_rain_100, urban_dust_75, terrain_dust_100) and the node's process for clear
+            air (30 Hz either way, and less CPU beside a SLAM node on the same cores).
     """
 
     seq: str = 'urban_default'
@@ -102,10 +107,13 @@ class SimNodeConfig:
     qos: str = 'reliable'
     depth: int = 10
     wait_for_subscribers: int = 0
-    camera_processes: bool = False
+    camera_processes: str = 'auto'
 
     def __post_init__(self) -> None:
         qos.QosSpec.from_strings(self.qos, self.depth)
+        if self.camera_processes not in CAMERA_PROCESS_MODES:
+            raise ParameterError(f'parameter camera_processes: {self.camera_processes!r} is '
+                                 f'not one of {", ".join(CAMERA_PROCESS_MODES)}')
         if (self.max_frames < 0 or self.wait_for_subscribers < 0 or self.seed < 0
                 or self.epoch_ns < 0):
             raise ParameterError('parameters max_frames, wait_for_subscribers, seed and '
@@ -118,6 +126,11 @@ class SimNodeConfig:
                 raise ParameterError(
                     f'parameter world:={self.world} contradicts seq:={self.seq} ({world}); '
                     'leave world unset, or use seq:=none with world and weather parameters')
+
+    def use_camera_processes(self, weather: WeatherParams) -> bool:
+        if self.camera_processes == 'auto':
+            return weather.has_airborne
+        return self.camera_processes == 'true'
 
     @property
     def custom(self) -> bool:
@@ -147,6 +160,8 @@ class SimNode(Node):
         for f in fields(SimNodeConfig):
             self.declare_parameter(f.name, f.default, dyn)
             value = self.get_parameter(f.name).value
+            if f.name == 'camera_processes' and isinstance(value, bool):
+                value = str(value).lower()  # -p camera_processes:=true arrives as a bool
             values[f.name] = coerce_parameter(f.name, value, type(f.default))
         self.config = SimNodeConfig(**values)
         base = self.config.sequence(None).weather
@@ -159,9 +174,9 @@ class SimNode(Node):
         sim_config = SimConfig(world=self.spec.world, seed=cfg.seed, weather=self.weather,
                                rig=cfg.rig, rate_hz=cfg.rate_hz, epoch_ns=cfg.epoch_ns,
                                max_frames=cfg.max_frames or None,
-                               render=not cfg.camera_processes)
+                               render=not cfg.use_camera_processes(self.weather))
         self.cameras: Optional[CameraProcesses] = None
-        if cfg.camera_processes:
+        if not sim_config.render:
             self.cameras = CameraProcesses(sim_config, output='shared')
         else:
             # Both cameras render here: two llvmpipe threads are 1.3-1.6x faster. Read when
@@ -267,7 +282,8 @@ class SimNode(Node):
             f'simulating {self.spec.id} ({self.spec.world}, weather '
             f'{self.weather.to_string()}) at {cfg.width}x{cfg.height}, {cfg.rate_hz:g} Hz, '
             f'{"real time" if cfg.realtime else "as fast as possible with /clock"}'
-            f'{", looping" if cfg.loop else ""}')
+            f'{", looping" if cfg.loop else ""}, '
+            f'{"camera processes" if self.cameras else "cameras in this process"}')
         started = time.monotonic()
         try:
             if self._wait_for_subscribers():

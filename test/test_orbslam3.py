@@ -17,7 +17,8 @@ import signal
 import subprocess
 import sys
 from test.helpers import installed_executable
-from test.test_shutdown import EXTERNAL_SHUTDOWN, SEQUENCES, start_group, wait_for
+from test.test_shutdown import (EXTERNAL_SHUTDOWN, kill_leftovers, SEQUENCES, start_group,
+                                wait_for)
 import time
 
 import numpy as np
@@ -428,10 +429,7 @@ def test_node_stops_cleanly_and_orbslam3_is_reaped(
             procs[1].send_signal(signal.SIGINT)
         procs[1].communicate(timeout=30)
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_leftovers(procs)
     log = out.join()
     deadline = time.monotonic() + 5
     while not _gone(child) and time.monotonic() < deadline:
@@ -463,10 +461,7 @@ def test_a_node_that_cannot_keep_up_drops_counted_and_logged(
         procs[0].send_signal(signal.SIGINT)
         assert procs[0].wait(timeout=30) == 0
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        kill_leftovers(procs)
     log = out.join()
     (done,) = [ln for ln in log.splitlines() if ln.startswith('orbslam3 done: ')]
     numbers = dict((what, int(n)) for n, what in re.findall(

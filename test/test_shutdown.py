@@ -81,6 +81,14 @@ SEQUENCES: dict[str, Callable[[list[subprocess.Popen]], None]] = {
 }
 
 
+def kill_leftovers(procs: list[subprocess.Popen]) -> None:
+    """SIGKILL and reap what a failed test left running (a test's ``finally``)."""
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
+
+
 def reap(procs: list[subprocess.Popen], timeout: float = 30.0) -> list[tuple[int, str, str]]:
     """Exit code, stdout, stderr of each; SIGKILLs the group if any hangs (and fails)."""
     results = []
@@ -271,10 +279,7 @@ def test_sigkill_leaves_a_bag_that_export_repair_restores(
         procs[1].send_signal(signal.SIGINT)
         procs[1].wait(timeout=30)
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait(timeout=10)
+        kill_leftovers(procs)
     assert procs[0].returncode == -signal.SIGKILL
     assert not (bag / 'metadata.yaml').exists()
     on_disk = _stream_messages(mcap_file)

@@ -40,6 +40,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
+from vslam_weather_ros.topics import FRAME_IDS
 
 PROG = 'orbslam3'
 ODOM_TOPIC = '/orbslam3/odom'
@@ -53,8 +54,8 @@ class Orbslam3NodeConfig:
 
     vocabulary: str = ''
     tum_path: str = ''
-    frame_id: str = 'map'
-    child_frame_id: str = 'base_link'
+    frame_id: str = FRAME_IDS.map
+    child_frame_id: str = FRAME_IDS.base
     qos: str = 'reliable'
     depth: int = 30
     max_pending: int = 30

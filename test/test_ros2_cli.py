@@ -48,28 +48,30 @@ def test_ros2_run_help(executable: str) -> None:
     assert result.stdout.startswith(f'usage: {executable}'), result.stdout[:200]
 
 
+def assert_launch_ended_cleanly(result: subprocess.CompletedProcess, node: str,
+                                frames: int) -> None:
+    """A launch of one node that published ``frames`` frames and ended by itself, quietly."""
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output
+    assert f'published {frames} frames' in output, output
+    assert re.search(rf'\[{node}-1\]: process has finished cleanly', output), output
+    assert 'Traceback' not in output and 'tf2_msgs is not installed' not in output, output
+
+
 def test_play_launch_plays_a_sequence_and_ends(tmp_path: Path) -> None:
     env = require_ros2_cli()
     make_native_sequence(tmp_path / 'cli_seq', frames=12, sequence_id='cli_seq')
     result = subprocess.run([*ros2_command(), 'launch', 'vslam_weather_ros', 'play.launch.py',
                              f'path:={tmp_path / "cli_seq"}', 'rate:=0'], env=env,
                             capture_output=True, text=True, timeout=180)
-    output = result.stdout + result.stderr
-    assert result.returncode == 0, output
-    assert 'published 12 frames' in output, output
-    assert re.search(r'\[player-1\]: process has finished cleanly', output), output
-    assert 'Traceback' not in output and 'tf2_msgs is not installed' not in output, output
+    assert_launch_ended_cleanly(result, 'player', 12)
 
 
 @pytest.mark.render
 def test_sim_launch_renders_and_ends() -> None:
     result = run_ros2('launch', 'vslam_weather_ros', 'sim.launch.py', 'width:=64', 'height:=48',
                       'max_frames:=3', timeout=180)
-    output = result.stdout + result.stderr
-    assert result.returncode == 0, output
-    assert 'published 3 frames' in output, output
-    assert re.search(r'\[sim-1\]: process has finished cleanly', output), output
-    assert 'Traceback' not in output and 'tf2_msgs is not installed' not in output, output
+    assert_launch_ended_cleanly(result, 'sim', 3)
 
 
 @pytest.mark.render

@@ -103,3 +103,46 @@ def test_bad_inputs_are_scene_errors() -> None:
     hook = AtmosphereHook(weather_model(WeatherParams(fog=0.5)).atmosphere, RIG)
     with pytest.raises(SceneError, match='does not match the rig'):
         hook.apply(np.zeros((10, 10, 3), np.uint8), np.ones((10, 10), np.float32), 'left')
+
+
+def _seven_passes(atm: Atmosphere, rig: StereoRig, rgb: np.ndarray,
+                  depth: np.ndarray) -> np.ndarray:
+    """The hook as it was before the strips (2026-12-15): whole image, three exps a pixel."""
+    import cv2
+
+    shape = depth.shape
+    rng = np.empty(shape, np.float32)
+    t = np.empty(shape + (3,), np.float32)
+    diff = np.empty(shape + (3,), np.float32)
+    neg_beta = tuple(-float(b) for b in atm.beta_rgb) + (0.0,)
+    air = tuple(float(a) for a in np.clip(np.round(atm.airlight_rgb), 0, 255)) + (0.0,)
+    out = rgb.copy()
+    cv2.multiply(depth, ray_range_factor(rig), dst=rng)
+    cv2.merge([rng, rng, rng], dst=t)
+    cv2.multiply(t, neg_beta, dst=t)
+    cv2.max(t, (-30.0,) * 4, dst=t)
+    cv2.exp(t, dst=t)
+    cv2.subtract(out, air, dst=diff, dtype=cv2.CV_32F)
+    cv2.multiply(diff, t, dst=diff)
+    cv2.add(diff, air, dst=out, dtype=cv2.CV_8U)
+    return out
+
+
+@pytest.mark.parametrize('weather', [
+    WeatherParams(rain=0.5), WeatherParams(snow=0.5), WeatherParams(fog=1.0),
+    WeatherParams(dust=1.0), WeatherParams(dust=0.25, rain=1.0), WeatherParams(fog=0.25)])
+def test_strips_and_grey_path_are_bit_identical_to_the_seven_pass_version(
+        weather: WeatherParams) -> None:
+    # 130 rows: two full strips and a remainder; depths from 0 to 5 km, a fifth of it sky.
+    rig = StereoRig.paper(200, 130)
+    rng = np.random.default_rng(7)
+    atm = weather_model(weather).atmosphere
+    hook = AtmosphereHook(atm, rig)
+    assert hook._grey == (weather.dust == 0)
+    for scale in (1.0, 40.0, 300.0, 5000.0):
+        rgb = rng.integers(0, 256, (rig.height, rig.width, 3), dtype=np.uint8)
+        depth = (rng.random((rig.height, rig.width), dtype=np.float32) * scale)
+        depth[rng.random(depth.shape) < 0.2] = np.inf
+        out = rgb.copy()
+        hook.apply(out, depth, 'left_camera')
+        assert np.array_equal(out, _seven_passes(atm, rig, rgb, depth)), scale

@@ -6,7 +6,11 @@ property of the scene, not of the image, and stereo geometry is untouched.  No i
 is added here; dust grain is a 3-D particle species (particles.py) for the same reason.
 
 Hot path: everything that depends only on the image size (the planar-depth-to-range factor,
-scratch buffers) is allocated once; per frame it is a handful of OpenCV passes, in place.
+scratch buffers) is allocated once; per frame it is a handful of OpenCV passes, in place, over
+horizontal strips of the image so that each strip's float buffers stay in the CPU cache.  A grey
+medium (fog, rain and snow haze: one beta for all channels) takes one ``exp`` per pixel instead
+of three.  Every pass is the same OpenCV element-wise operation on the same float32 values as
+the plain seven-pass version, so the bytes are identical to it (``test_atmosphere`` checks).
 """
 
 from __future__ import annotations
@@ -37,11 +41,18 @@ def ray_range_factor(rig: StereoRig) -> np.ndarray:
 class AtmosphereHook:
     """ImageHook applying ``I = J t + A (1 - t)``, ``t = exp(-beta * range)``, in place.
 
-    Written as ``I = A + (J - A) t`` on a 3-channel float buffer: seven OpenCV passes, no
-    allocation, ~2 ms per 800x600 image whether the medium is grey (fog) or coloured (dust,
-    one beta per channel).  Sky pixels carry depth ``inf``, so ``t = 0`` and they become the
-    airlight exactly.
+    Written as ``I = A + (J - A) t`` in float32: range, exponent (clamped), ``exp``, then the
+    blend on a 3-channel float buffer and one rounding conversion back to uint8.  ~1.8 ms per
+    800x600 image for a grey medium on this CPU (3.4 ms before the strips and the one-channel
+    exponent).  Sky pixels carry depth ``inf``, so ``t = exp(-30)`` and they become the airlight
+    exactly whatever colour they had: the renderer need not paint a sky under this hook
+    (:attr:`replaces_sky`).
     """
+
+    #: Rows per strip: 800x600 in 10 strips (60 rows, ~0.6 MB of float buffers) measured best.
+    STRIP_ROWS = 60
+    #: Sky pixels (depth ``inf``) come out as the airlight whatever their input colour.
+    replaces_sky = True
 
     def __init__(self, atmosphere: Atmosphere, rig: StereoRig) -> None:
         if not atmosphere.active:
@@ -54,29 +65,55 @@ class AtmosphereHook:
         self._range = np.empty(shape, np.float32)
         self._t = np.empty(shape + (3,), np.float32)
         self._diff = np.empty(shape + (3,), np.float32)
+        self._grey = atmosphere.grey
+        # A bare float scalar is (v, 0, 0, 0) to OpenCV: on one channel that is the value.
         self._neg_beta = tuple(-float(b) for b in atmosphere.beta_rgb) + (0.0,)
         air = np.clip(np.round(atmosphere.airlight_rgb), 0, 255)
         self._air = tuple(float(a) for a in air) + (0.0,)
+        self._strips = [slice(r, min(r + self.STRIP_ROWS, rig.height))
+                        for r in range(0, rig.height, self.STRIP_ROWS)]
 
-    def transmittance(self, depth_m: np.ndarray) -> np.ndarray:
-        """Per-channel transmittance for a planar depth image: HxWx3 float32, internal buffer."""
+    def _check(self, depth_m: np.ndarray) -> None:
         if depth_m.shape != self._range.shape:
             raise SceneError(
                 f'AtmosphereHook: depth image {depth_m.shape} does not match the rig '
                 f'{self.rig.width}x{self.rig.height}')
-        cv2.multiply(depth_m, self._factor, dst=self._range)
-        cv2.merge([self._range, self._range, self._range], dst=self._t)
-        cv2.multiply(self._t, self._neg_beta, dst=self._t)
+
+    def _transmittance_rows(self, depth_m: np.ndarray, rows: slice) -> np.ndarray:
+        """Transmittance of the rows ``rows`` into ``self._t[rows]`` (HxWx3 float32 view)."""
+        rng, t = self._range[rows], self._t[rows]
+        cv2.multiply(depth_m[rows], self._factor[rows], dst=rng)
         # exp(-30) ~ 1e-13 is black to 8 bits; deeper exponents give float denormals, which
         # make the following passes several times slower (dense dust at 100+ m).
-        cv2.max(self._t, (MIN_EXPONENT,) * 4, dst=self._t)  # a bare float is (v, 0, 0, 0)
-        cv2.exp(self._t, dst=self._t)
+        if self._grey:  # one exponent per pixel, then copied to the three channels
+            cv2.multiply(rng, self._neg_beta[0], dst=rng)
+            cv2.max(rng, MIN_EXPONENT, dst=rng)
+            cv2.exp(rng, dst=rng)
+            cv2.merge([rng, rng, rng], dst=t)
+        else:
+            cv2.merge([rng, rng, rng], dst=t)
+            cv2.multiply(t, self._neg_beta, dst=t)
+            cv2.max(t, (MIN_EXPONENT,) * 4, dst=t)
+            cv2.exp(t, dst=t)
+        return t
+
+    def transmittance(self, depth_m: np.ndarray) -> np.ndarray:
+        """Per-channel transmittance for a planar depth image: HxWx3 float32, internal buffer."""
+        self._check(depth_m)
+        for rows in self._strips:
+            self._transmittance_rows(depth_m, rows)
         return self._t
 
     def apply(self, rgb: np.ndarray, depth_m: np.ndarray, camera: str) -> None:
         """Attenuate ``rgb`` (uint8 HxWx3, RGB) in place using planar ``depth_m`` (inf = sky)."""
         del camera  # the same law for both cameras: only the depth differs
-        t = self.transmittance(depth_m)
-        cv2.subtract(rgb, self._air, dst=self._diff, dtype=cv2.CV_32F)
-        cv2.multiply(self._diff, t, dst=self._diff)
-        cv2.add(self._diff, self._air, dst=rgb, dtype=cv2.CV_8U)
+        self._check(depth_m)
+        for rows in self._strips:
+            t = self._transmittance_rows(depth_m, rows)
+            diff, out = self._diff[rows], rgb[rows]
+            cv2.subtract(out, self._air, dst=diff, dtype=cv2.CV_32F)
+            cv2.multiply(diff, t, dst=diff)
+            cv2.add(diff, self._air, dst=diff)
+            # |x| of a value in [0, 255], rounded half to even and saturated: what the old
+            # cv2.add(..., dtype=CV_8U) did in one (three times slower) mixed-type pass.
+            cv2.convertScaleAbs(diff, dst=out)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import time
 from typing import Protocol, Sequence
 
 import cv2
@@ -47,7 +48,11 @@ class SceneHook(Protocol):
 
 
 class ImageHook(Protocol):
-    """Modifies one camera's RGB image in place, given its planar depth in metres."""
+    """Modifies one camera's RGB image in place, given its planar depth in metres.
+
+    A hook with a true ``replaces_sky`` attribute sets every sky pixel (depth ``+inf``) to a
+    value independent of its input colour; the renderer then does not paint the sky first.
+    """
 
     def apply(self, rgb: np.ndarray, depth_m: np.ndarray, camera: str) -> None:
         ...
@@ -157,6 +162,28 @@ def sky_gradient(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray] | None:
     return np.array(values[:3]), np.array(values[3:])
 
 
+class StageTimes:
+    """Process CPU seconds per render stage, summed over frames (``scripts/bench_weather``).
+
+    Process CPU time, not wall time: llvmpipe's rasteriser threads work for the draw calls
+    while the calling thread waits in ``mjr_readPixels``, and their time is what a loaded
+    two-core machine pays.  :meth:`start` opens a frame's clock, each :meth:`mark` charges the
+    time since the previous mark to a stage.
+    """
+
+    def __init__(self) -> None:
+        self.cpu_s: dict[str, float] = {}
+        self._last = time.process_time()
+
+    def start(self) -> None:
+        self._last = time.process_time()
+
+    def mark(self, stage: str) -> None:
+        now = time.process_time()
+        self.cpu_s[stage] = self.cpu_s.get(stage, 0.0) + (now - self._last)
+        self._last = now
+
+
 class StereoRenderer:
     """Renders both cameras of a stereo rig into reusable buffers.
 
@@ -253,6 +280,8 @@ class StereoRenderer:
         self._raw_depth = np.zeros((self.height, self.width), np.float32)
         self._sky_mask = np.zeros((self.height, self.width), bool)
         self.culled_last = [0, 0]
+        #: Per-stage CPU time recorder (benchmarks set a :class:`StageTimes`); None = off.
+        self.stages: StageTimes | None = None
         gradient = sky_gradient(model)
         self._sky = SkyPainter(rig, *gradient) if gradient is not None else None
         if self._sky is not None:
@@ -307,14 +336,23 @@ class StereoRenderer:
 
     def _render_one(self, data: mujoco.MjData, cam: mujoco.MjvCamera, cid: int, name: str,
                     rgb: np.ndarray, depth: np.ndarray, index: int) -> None:
+        stages = self.stages
+        if stages is not None:
+            stages.start()
         mujoco.mjv_updateScene(self.model, data, self._option, None, cam,
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         self.culled_last[index] = self._culler.cull(data.cam_xpos[cid],
                                                     data.cam_xmat[cid].reshape(3, 3))
+        if stages is not None:
+            stages.mark('scene')
         for hook in self.scene_hooks:
             hook.add_geoms(self._scene, name, data)
+            if stages is not None:
+                stages.mark(type(hook).__name__)
         mujoco.mjr_render(self._rect, self._scene, self._ctx)
         mujoco.mjr_readPixels(self._raw_rgb, self._raw_depth, self._rect, self._ctx)
+        if stages is not None:
+            stages.mark('draw+readback')
         np.copyto(rgb, self._raw_rgb[::-1])
         # Reversed-Z: b = 1 at near, 0 at far; planar z = D / (b + C), computed in float32.
         # Sky (z > sky_depth_m) is b + C <= D / sky_depth_m: zeroing those first makes the
@@ -322,13 +360,22 @@ class StereoRenderer:
         flipped = self._raw_depth[::-1]
         np.add(flipped, self._C, out=depth)
         cv2.threshold(depth, self._sky_sum, 0.0, cv2.THRESH_TOZERO, dst=depth)
-        np.equal(depth, 0.0, out=self._sky_mask)
+        # An image hook that turns every sky pixel into its airlight whatever its colour
+        # (fog, dust, rain/snow haze) would overwrite the painted sky: skip painting it.
+        paint_sky = self._sky is not None and not any(
+            getattr(hook, 'replaces_sky', False) for hook in self.image_hooks)
+        if paint_sky:
+            np.equal(depth, 0.0, out=self._sky_mask)
         with np.errstate(divide='ignore'):
             np.divide(self._D, depth, out=depth)
-        if self._sky is not None:
+        if paint_sky:
             self._sky.paint(rgb, self._sky_mask, data.cam_xmat[cid])
+        if stages is not None:
+            stages.mark('flip+depth+sky')
         for hook in self.image_hooks:
             hook.apply(rgb, depth, name)
+            if stages is not None:
+                stages.mark(type(hook).__name__)
 
     def close(self) -> None:
         """Free the GL resources (idempotent)."""

@@ -163,25 +163,37 @@ def sky_gradient(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 class StageTimes:
-    """Process CPU seconds per render stage, summed over frames (``scripts/bench_weather``).
+    """Process CPU seconds per render stage and camera, summed over frames (benchmarks).
 
     Process CPU time, not wall time: llvmpipe's rasteriser threads work for the draw calls
     while the calling thread waits in ``mjr_readPixels``, and their time is what a loaded
-    two-core machine pays.  :meth:`start` opens a frame's clock, each :meth:`mark` charges the
-    time since the previous mark to a stage.
+    two-core machine pays.  :meth:`start` opens a camera's clock, each :meth:`mark` charges the
+    time since the previous mark to a stage of that camera.
     """
 
     def __init__(self) -> None:
-        self.cpu_s: dict[str, float] = {}
+        #: ``cpu_s[camera][stage]``: seconds summed over the frames rendered so far.
+        self.cpu_s: dict[str, dict[str, float]] = {}
+        self._camera = ''
         self._last = time.process_time()
 
-    def start(self) -> None:
+    def start(self, camera: str) -> None:
+        self._camera = camera
         self._last = time.process_time()
 
     def mark(self, stage: str) -> None:
         now = time.process_time()
-        self.cpu_s[stage] = self.cpu_s.get(stage, 0.0) + (now - self._last)
+        stages = self.cpu_s.setdefault(self._camera, {})
+        stages[stage] = stages.get(stage, 0.0) + (now - self._last)
         self._last = now
+
+    def per_pair(self) -> dict[str, float]:
+        """Seconds per stage summed over the cameras (a stereo pair when there are two)."""
+        total: dict[str, float] = {}
+        for stages in self.cpu_s.values():
+            for stage, seconds in stages.items():
+                total[stage] = total.get(stage, 0.0) + seconds
+        return total
 
 
 class StereoRenderer:
@@ -338,7 +350,7 @@ class StereoRenderer:
                     rgb: np.ndarray, depth: np.ndarray, index: int) -> None:
         stages = self.stages
         if stages is not None:
-            stages.start()
+            stages.start(name)
         mujoco.mjv_updateScene(self.model, data, self._option, None, cam,
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         self.culled_last[index] = self._culler.cull(data.cam_xpos[cid],

@@ -143,6 +143,7 @@ def test_strips_and_grey_path_are_bit_identical_to_the_seven_pass_version(
         rgb = rng.integers(0, 256, (rig.height, rig.width, 3), dtype=np.uint8)
         depth = (rng.random((rig.height, rig.width), dtype=np.float32) * scale)
         depth[rng.random(depth.shape) < 0.2] = np.inf
+        depth[:7] = depth[50:53] = depth[-1:] = np.inf  # all-sky rows: runs of 7, 3 and 1
         out = rgb.copy()
         hook.apply(out, depth, 'left_camera')
         assert np.array_equal(out, _seven_passes(atm, rig, rgb, depth)), scale

@@ -9,6 +9,8 @@ same seed gives the same bytes.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 Color = tuple[float, float, float]
@@ -73,12 +75,12 @@ def asphalt(rng: np.random.Generator, size: int = 512) -> np.ndarray:
     return img
 
 
-def grass(rng: np.random.Generator, size: int = 512) -> np.ndarray:
-    """Lawn/field grass: green with yellow-brown patches and blade-scale grain."""
+def grass(rng: np.random.Generator, size: int = 512, grain: float = 0.3) -> np.ndarray:
+    """Lawn/field grass: green with yellow-brown patches and blade-scale ``grain`` (+-)."""
     base = colorize((0.24, 0.42, 0.14), fbm(rng, size, beta=2.4), 0.35)
     dry = colorize((0.45, 0.42, 0.22), fbm(rng, size, beta=2.0), 0.2)
     img = mix(base, dry, smoothstep(0.55, 0.8, fbm(rng, size, beta=2.6)))
-    img *= 1.0 + 0.3 * (2.0 * fbm(rng, size, beta=0.4)[..., None] - 1.0)
+    img *= 1.0 + grain * (2.0 * fbm(rng, size, beta=0.4)[..., None] - 1.0)
     return img
 
 
@@ -289,9 +291,10 @@ def wood_fence(rng: np.random.Generator, size: int = 256, boards: int = 16) -> n
     return img
 
 
-def soil(rng: np.random.Generator, size: int = 512) -> np.ndarray:
+def soil(rng: np.random.Generator, size: int = 512, pebbles: float = 0.15) -> np.ndarray:
+    """Bare brown soil with ``pebbles`` (+- brightness of sparse dots)."""
     img = colorize((0.42, 0.33, 0.22), fbm(rng, size, beta=2.0), 0.35)
-    img += 0.15 * speckle(rng, size, 0.03)[..., None]
+    img += pebbles * speckle(rng, size, 0.03)[..., None]
     return img
 
 
@@ -314,25 +317,56 @@ def terrain_ground(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
     return terrain_ground_variants(rng, size, 1)[0]
 
 
-def terrain_ground_variants(rng: np.random.Generator, size: int = 1024,
-                            count: int = 4) -> list[np.ndarray]:
+@dataclass(frozen=True)
+class GroundLook:
+    """How much fine detail the rough-terrain ground has: what makes terrain hard for SLAM.
+
+    The paper's terrain (AirSim TrapCam) is a field of even grass: few strong corners near
+    the car, most of them on far hills, which is why ORB-SLAM3's error there is ~12x the
+    suburb's.  Every value scales a fine-scale term of :func:`terrain_ground_variants`
+    (the random draws stay the same, so the layout of patches does not move):
+
+    Attributes:
+        grass_grain: +- brightness of blade-scale grass grain.
+        soil_pebbles: +- brightness of pebbles in bare soil patches.
+        tufts: +- brightness of sparse dark/bright tufts over everything.
+        grain: +- brightness of texel-scale grain over everything.
+        soil_edge: smoothstep width of soil-patch borders (wider = softer, fewer corners).
+    """
+
+    grass_grain: float = 0.3
+    soil_pebbles: float = 0.15
+    tufts: float = 0.25
+    grain: float = 0.22
+    soil_edge: float = 0.13
+
+
+#: Before the calibration to the paper's Table 3 (issue 9): grainy, corner-rich ground.
+DETAILED_GROUND = GroundLook()
+#: The calibrated look: even grass, soft soil patches (docs/weather.md, "calibration").
+TERRAIN_GROUND = GroundLook(grass_grain=0.08, soil_pebbles=0.05, tufts=0.06, grain=0.06,
+                            soil_edge=0.3)
+
+
+def terrain_ground_variants(rng: np.random.Generator, size: int = 1024, count: int = 4,
+                            look: GroundLook = TERRAIN_GROUND) -> list[np.ndarray]:
     """``count`` different rough-terrain ground textures (float RGB) for per-region variety.
 
     The grass, soil and rock bases are shared (they cost most of the time); each variant has
     its own soil/rock/dry masks, tufts and grain, so the structure ORB sees differs.
     """
-    g = grass(rng, size)
-    s = soil(rng, size)
+    g = grass(rng, size, look.grass_grain)
+    s = soil(rng, size, look.soil_pebbles)
     r = rock(rng, size)
     out = []
     for _ in range(count):
-        soil_mask = smoothstep(0.55, 0.68, fbm(rng, size, beta=2.3))
+        soil_mask = smoothstep(0.55, 0.55 + look.soil_edge, fbm(rng, size, beta=2.3))
         rock_mask = smoothstep(0.7, 0.8, fbm(rng, size, beta=2.5))
         img = mix(mix(g, s, soil_mask), r, rock_mask)
         dry = colorize((0.46, 0.44, 0.28), fbm(rng, size, beta=2.2), 0.25)
         img = mix(img, dry, 0.45 * smoothstep(0.35, 0.75, fbm(rng, size, beta=2.8)))
-        img *= 1.0 + 0.25 * speckle(rng, size, 0.02)[..., None]
-        img *= 1.0 + 0.22 * (2.0 * fbm(rng, size, beta=0.3)[..., None] - 1.0)
+        img *= 1.0 + look.tufts * speckle(rng, size, 0.02)[..., None]
+        img *= 1.0 + look.grain * (2.0 * fbm(rng, size, beta=0.3)[..., None] - 1.0)
         out.append(img)
     return out
 

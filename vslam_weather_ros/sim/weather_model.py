@@ -36,9 +36,13 @@ KOSCHMIEDER = 2.996
 #: Default camera exposure; AirSim's scene capture behaves like a ~1/60 s shutter for streaks.
 DEFAULT_EXPOSURE_S = 1.0 / 60.0
 
-#: (level 0.25, level 1.0) visibility in metres; log-interpolated in between.
-FOG_VISIBILITY_M = (600.0, 30.0)
-DUST_VISIBILITY_M = (300.0, 12.0)
+#: Visibility (m) at the catalog levels 25/50/75/100 %, log-interpolated in between.  Calibrated
+#: so ORB-SLAM3 on our worlds shows the paper's Table-3 pattern (docs/weather.md, "Calibration"):
+#: fog 25 % is haze that still shows the mountains, 50 % thick fog that hides everything beyond
+#: the nearest hills, 100 % dense fog; dust thins more slowly at first (25-50 % keep the hills:
+#: the paper tracked terrain there) and then closes in (75-100 %: the paper lost terrain).
+FOG_VISIBILITY_M = ((0.25, 600.0), (0.5, 100.0), (0.75, 60.0), (1.0, 35.0))
+DUST_VISIBILITY_M = ((0.25, 800.0), (0.5, 400.0), (0.75, 100.0), (1.0, 40.0))
 #: Dust extinction relative to the green channel: blue scattered more than red.
 DUST_BETA_RGB = (0.80, 1.0, 1.30)
 #: Visibility at intensity 1.0 of the haze that comes with rain and snow.
@@ -51,19 +55,25 @@ RAIN_AIRLIGHT_RGB = (150.0, 156.0, 163.0)
 SNOW_AIRLIGHT_RGB = (212.0, 216.0, 222.0)
 
 
-def log_visibility_m(level: float, visibility_m: tuple[float, float]) -> float:
-    """Visibility of a fog-like medium at ``level``: log scale above 25 %, inf at 0.
+def log_visibility_m(level: float,
+                     table: tuple[tuple[float, float], ...]) -> float:
+    """Visibility of a fog-like medium at ``level``: log-interpolated in ``table``, inf at 0.
 
-    Below 25 % the *extinction* (not the visibility) goes linearly to zero so that the map is
-    continuous and ``level = 0`` is exactly clear.
+    ``table`` is ``((level, visibility_m), ...)`` in rising level from 0.25.  Between two rows
+    the visibility changes by a constant factor per level step (extinction adds up like
+    optical depth, so equal steps multiply transmittance).  Below the first row the
+    *extinction* (not the visibility) goes linearly to zero so that the map is continuous and
+    ``level = 0`` is exactly clear.
     """
     if level <= 0.0:
         return math.inf
-    v25, v100 = visibility_m
-    if level >= 0.25:
-        frac = (level - 0.25) / 0.75
-        return v25 * (v100 / v25) ** frac
-    return v25 * 0.25 / level
+    first_level, first_m = table[0]
+    if level < first_level:
+        return first_m * first_level / level
+    for (l0, v0), (l1, v1) in zip(table, table[1:]):
+        if level <= l1:
+            return v0 * (v1 / v0) ** ((level - l0) / (l1 - l0))
+    return table[-1][1]
 
 
 def _haze_visibility_m(intensity: float, visibility_at_one_m: float) -> float:
@@ -271,7 +281,7 @@ def _count(kind: str, intensity: float) -> int:
 def lighting_for(weather: WeatherParams) -> Lighting:
     """Overcast and dimmer for rain/snow/fog, warm and dim for dust (clipped, never dark)."""
     cloud = max(weather.rain, weather.snow)
-    sun = 1.0 - 0.5 * cloud - 0.35 * weather.fog - 0.6 * weather.dust
+    sun = 1.0 - 0.5 * cloud - 0.35 * weather.fog - 0.45 * weather.dust
     sun = max(0.2, sun)
     ambient = 1.0 + 0.6 * cloud + 0.5 * weather.fog - 0.1 * weather.dust
     warm = (1.0, 0.86, 0.66)

@@ -55,3 +55,16 @@ def test_script_reports_missing_rows_and_exit_code(tmp_path: Path) -> None:
     bad = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'sweep.json')],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 1 and 'MISSING terrain fog rises' in bad.stdout, bad.stdout
+
+
+def test_script_joins_sweeps_that_split_the_catalog(tmp_path: Path) -> None:
+    rows = paper_like()
+    for name, part in (('a', rows[:5]), ('b', rows[5:])):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / 'sweep.json').write_text(json.dumps({'rows': part}))
+    ok = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'a'), str(tmp_path / 'b')],
+                        capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and ok.stdout.count('PASS') == 5, ok.stdout + ok.stderr
+    twice = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'a'),
+                            str(tmp_path / 'a')], capture_output=True, text=True, timeout=60)
+    assert twice.returncode == 1 and 'urban_default is also in' in twice.stderr, twice.stderr

@@ -8,8 +8,8 @@ import pytest
 
 from vslam_weather_ros.catalog import CATALOG_IDS, parse_sequence_id
 from vslam_weather_ros.sim.weather_model import (
-    DEFAULT_EXPOSURE_S, KOSCHMIEDER, level_table, log_visibility_m, RAIN_FALL_MPS,
-    weather_model)
+    DEFAULT_EXPOSURE_S, DUST_VISIBILITY_M, FOG_VISIBILITY_M, KOSCHMIEDER, level_table,
+    log_visibility_m, RAIN_FALL_MPS, weather_model)
 from vslam_weather_ros.weather import WeatherParams
 
 LEVELS = (0.25, 0.5, 0.75, 1.0)
@@ -29,28 +29,33 @@ def test_clear_weather_has_no_effect() -> None:
 
 
 @pytest.mark.parametrize('name', ['fog', 'dust'])
-def test_visibility_falls_on_a_log_scale_and_beta_is_koschmieder(name: str) -> None:
+def test_visibility_follows_the_calibrated_table_and_beta_is_koschmieder(name: str) -> None:
+    table = FOG_VISIBILITY_M if name == 'fog' else DUST_VISIBILITY_M
     vis = [_model(**{name: level}).atmosphere.visibility_m for level in LEVELS]
+    assert vis == pytest.approx([v for _, v in table])
     assert all(a > b for a, b in zip(vis, vis[1:])), vis
-    ratios = [a / b for a, b in zip(vis, vis[1:])]
-    assert max(ratios) == pytest.approx(min(ratios), rel=1e-9)  # log scale: constant ratio
     for level, v in zip(LEVELS, vis):
         beta_g = _model(**{name: level}).atmosphere.beta_rgb[1]
         assert beta_g == pytest.approx(KOSCHMIEDER / v)
+    # Between rows: log-interpolated (half a step = the geometric mean of the rows).
+    for (l0, v0), (l1, v1) in zip(table, table[1:]):
+        assert log_visibility_m((l0 + l1) / 2, table) == pytest.approx(math.sqrt(v0 * v1))
     # Continuity below 25 %: extinction linear down to zero.
-    assert log_visibility_m(0.125, (600.0, 30.0)) == pytest.approx(1200.0)
-    assert math.isinf(log_visibility_m(0.0, (600.0, 30.0)))
+    assert log_visibility_m(0.125, table) == pytest.approx(2.0 * table[0][1])
+    assert math.isinf(log_visibility_m(0.0, table))
+    dense = [_model(**{name: level / 100}).atmosphere.visibility_m for level in range(1, 101)]
+    assert all(a > b for a, b in zip(dense, dense[1:]))  # strictly thicker with the level
 
 
-def test_documented_fog_range_and_dust_heavier() -> None:
+def test_calibrated_fog_and_dust_ranges() -> None:
+    """The Table-3 calibration (docs/weather.md): dust keeps the hills to 50 %, then closes in."""
     assert _model(fog=0.25).atmosphere.visibility_m == pytest.approx(600.0)
-    assert _model(fog=1.0).atmosphere.visibility_m == pytest.approx(30.0)
-    for level in LEVELS:
-        assert (_model(dust=level).atmosphere.visibility_m
-                < _model(fog=level).atmosphere.visibility_m)
-    # Heavy dust hides distant structure: transmittance at 60 m below 1 %.
+    assert _model(fog=1.0).atmosphere.visibility_m == pytest.approx(35.0)
+    assert _model(dust=0.5).atmosphere.visibility_m > _model(fog=0.5).atmosphere.visibility_m
+    assert _model(dust=1.0).atmosphere.visibility_m == pytest.approx(40.0)
+    # Dense dust hides distant structure: transmittance at 150 m below 5 % from 75 % on.
     beta = _model(dust=0.75).atmosphere.beta_rgb
-    assert max(math.exp(-b * 60.0) for b in beta) < 0.05
+    assert max(math.exp(-b * 150.0) for b in beta) < 0.05
 
 
 def test_dust_attenuates_blue_more_than_red_with_ochre_airlight_and_warm_dim_sun() -> None:

@@ -9,14 +9,16 @@ documented table (``docs/weather.md``, :func:`level_table`) and the renderer can
 
 The mapping, in short (levels are the AirSim intensities, 0..1):
 
-* **fog**: meteorological optical range (visibility) on a log scale, ``V = 600 m`` at 0.25 down
-  to ``30 m`` at 1.0 (a factor 20^(1/3) ~ 2.7 per 25 %); below 0.25 the extinction falls linearly
-  to zero.  ``beta = 2.996 / V`` (5 % contrast threshold), the same for R, G and B (fog droplets
-  are much larger than the wavelength), grey-white airlight.
-* **dust**: heavier than fog at the same level (``V = 300 m`` at 0.25 down to ``12 m`` at 1.0,
-  green channel), per-channel extinction stronger in blue than red, ochre airlight, dimmer warm
-  sun and fine wind-blown grains as real 3-D particles.  At 75-100 % nothing beyond ~30-40 m
-  survives, which is what makes the paper's terrain runs lose tracking.
+* **fog**: meteorological optical range (visibility) from a per-level table, ``V = 600 m`` at
+  0.25 (haze: the mountains still show), 100 m at 0.5, 60 m at 0.75, 35 m at 1.0,
+  log-interpolated; below 0.25 the extinction falls linearly to zero.  ``beta = 2.996 / V``
+  (5 % contrast threshold), the same for R, G and B (fog droplets are much larger than the
+  wavelength), grey-white airlight.
+* **dust**: 800 m at 0.25 and 400 m at 0.5 (the hills stay: the paper tracked terrain there),
+  then it closes in, 100 m at 0.75 and 40 m at 1.0 (green channel); per-channel extinction
+  stronger in blue than red, ochre airlight, dimmer warm sun and fine wind-blown grains as real
+  3-D particles.  The table is calibrated so ORB-SLAM3 on our worlds shows the paper's Table 3
+  pattern (docs/weather.md, "Calibration"): terrain is lost from dust 75 % on, urban never.
 * **rain / snow**: a faint haze (``beta`` grows with intensity^0.63, the classic rain-rate law),
   overcast grey airlight and sky, dimmer sun; plus 3-D particles: rain streaks whose length is
   fall speed (9 m/s) x exposure (1/60 s), snow flakes drifting at ~1 m/s with wind and sway.

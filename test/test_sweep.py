@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+import shutil
 import subprocess
 from test.helpers import installed_executable
 
@@ -73,6 +74,30 @@ def test_reuses_sequences_and_refuses_to_overwrite_a_report(builtin_sweep: dict,
     first = json.loads((out / 'urban_default' / 'metrics.json').read_text())
     second = json.loads((again / 'urban_default' / 'metrics.json').read_text())
     assert first['paper_mean_error_m'] == second['paper_mean_error_m']  # deterministic
+
+
+def test_resume_keeps_finished_sequences_and_reruns_under_other_settings(
+        builtin_sweep: dict, tmp_path: Path) -> None:
+    """A sweep stopped part-way picks up where it was; a row from other settings is rerun."""
+    data, out = builtin_sweep['data'], builtin_sweep['out']
+    part = tmp_path / 'part'
+    shutil.copytree(out / 'urban_default', part / 'urban_default')  # as if killed after it
+    kept = (part / 'urban_default' / 'estimate.txt').stat().st_mtime_ns
+    assert json.loads((part / 'urban_default' / 'row.json').read_text())['row'][
+        'sequence_id'] == 'urban_default'
+    assert sweep.main(['--seqs', 'urban_default,terrain_default', '--data-root', str(data),
+                       '--out', str(part), '--resume', *SMALL]) == 0
+    assert (part / 'urban_default' / 'estimate.txt').stat().st_mtime_ns == kept  # not rerun
+    assert (part / 'terrain_default' / 'estimate.txt').is_file()
+    ours = {r['sequence_id']: r for r in csv.DictReader((part / 'sweep.csv').open())}
+    full = {r['sequence_id']: r for r in csv.DictReader((out / 'sweep.csv').open())}
+    assert ours['urban_default'] == full['urban_default']  # the same row, read back exactly
+    # Another frame count makes the kept row incomparable: it is run again.
+    assert sweep.main(['--seqs', 'urban_default', '--data-root', str(data), '--out',
+                       str(part), '--resume', *SMALL[:1], '20', *SMALL[2:]]) == 0
+    assert (part / 'urban_default' / 'estimate.txt').stat().st_mtime_ns != kept
+    assert json.loads((part / 'urban_default' / 'row.json').read_text())['settings'][
+        'max_frames'] == 20
 
 
 def test_shorter_existing_sequence_is_reported_not_silent(

@@ -39,6 +39,7 @@ from vslam_weather_ros.errors import (
     EvaluationError, ParameterError, SequenceError, VslamWeatherError)
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
 from vslam_weather_ros.evaluation.report import atomic_write_text, json_safe, write_report
+from vslam_weather_ros.evaluation.row_store import load_row, save_row
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
 from vslam_weather_ros.evaluation.trajectory import (
     read_bag, read_native_ground_truth, Trajectory, write_tum)
@@ -71,6 +72,15 @@ class SweepOptions:
     frame_timeout_s: float = 60.0
     runs: int = 1
     baseline: bool = False
+    resume: bool = False
+
+    @property
+    def row_settings(self) -> dict:
+        """What makes two rows comparable (``--resume`` reuses a row only under these)."""
+        return {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
+                'width': self.width, 'height': self.height, 'seed': self.seed,
+                'vocabulary': self.vocabulary, 'vo_params': self.vo_params,
+                'rate': self.rate}
 
 
 # --------------------------------------------------------------------------- sequences
@@ -353,8 +363,9 @@ def _row(spec: SequenceSpec, gt: Trajectory, est: Trajectory | None, seq_dir: Pa
 def run_sweep(options: SweepOptions) -> SweepResult:
     out = options.out
     existing = [out / name for name in REPORT_FILES if (out / name).exists()]
-    if existing and not options.overwrite:
-        raise EvaluationError(f'{existing[0]} exists; choose another --out or pass --overwrite')
+    if existing and not (options.overwrite or options.resume):
+        raise EvaluationError(f'{existing[0]} exists; choose another --out, pass --overwrite, '
+                              'or --resume to keep the finished sequences')
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -376,6 +387,10 @@ def run_sweep(options: SweepOptions) -> SweepResult:
     bar = tqdm(options.specs, desc='sweep', unit='seq', disable=not options.progress)
     for spec in bar:
         bar.set_postfix_str(spec.id)
+        done = load_row(out / spec.id, options.row_settings) if options.resume else None
+        if done is not None:
+            rows.append(done)
+            continue
         path = ensure_sequence(spec, options)
         gt = ground_truth(path, options.max_frames)
         short = '; '.join(reuse_notes(path, len(gt), options))
@@ -400,6 +415,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
             extra['baseline_vo_m'] = baseline_error(path, gt, options)
         rows.append(replace(_row(spec, gt, est, seq_dir,
                                  '; '.join(n for n in (short, note) if n)), **extra))
+        save_row(seq_dir, rows[-1], options.row_settings)
         if options.progress:
             r = rows[-1]
             tqdm.write(f'{spec.id}: {r.cell()} m (coverage {100 * r.coverage:.0f} %, '
@@ -464,6 +480,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--vo-params', default=None, metavar='YAML',
                    help='stereo_vo.yaml-style parameters for the builtin VO')
     p.add_argument('--overwrite', action='store_true', help='replace an existing report')
+    p.add_argument('--resume', action='store_true',
+                   help='keep the sequences already finished in --out under the same settings '
+                   '(their row.json) and run only the rest; the report is rewritten')
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
     return p
 
@@ -486,7 +505,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             data_root=args.data_root, width=args.width, height=args.height, seed=args.seed,
             rate=args.rate, vo_params=args.vo_params, overwrite=args.overwrite,
             progress=not args.no_progress, vocabulary=args.vocabulary,
-            frame_timeout_s=args.frame_timeout, runs=args.runs, baseline=args.baseline)
+            frame_timeout_s=args.frame_timeout, runs=args.runs, baseline=args.baseline,
+            resume=args.resume)
         result = run_sweep(options)
     except VslamWeatherError as err:
         print_error(PROG, err)

@@ -1,0 +1,44 @@
+"""One finished sweep row per sequence folder, so a long sweep can pick up where it stopped.
+
+A whole-catalog ORB-SLAM3 sweep at three runs per sequence takes hours on two cores; losing it
+all to one killed terminal or a full disk at sequence 30 is what ``sweep --resume`` prevents.
+Each sequence folder of the report gets ``row.json``: the row and the settings that produced
+it.  A row is reused only under the same settings (a different SLAM, run count, frame count,
+image size, world seed or vocabulary would make the table mix incomparable rows).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, fields
+import json
+from pathlib import Path
+from typing import Any, Mapping
+
+from vslam_weather_ros.evaluation.report import atomic_write_text, json_safe
+from vslam_weather_ros.evaluation.table import SweepRow
+
+ROW_FILE = 'row.json'
+
+
+def save_row(seq_dir: Path, row: SweepRow, settings: Mapping[str, Any]) -> Path:
+    """Write ``seq_dir/row.json`` atomically (a kill mid-write leaves no half row)."""
+    path = seq_dir / ROW_FILE
+    payload = {'settings': dict(settings), 'row': asdict(row)}
+    atomic_write_text(path, json.dumps(json_safe(payload), indent=2, allow_nan=False) + '\n')
+    return path
+
+
+def load_row(seq_dir: Path, settings: Mapping[str, Any]) -> SweepRow | None:
+    """The row saved in ``seq_dir`` under exactly ``settings``, else None (rerun it)."""
+    path = seq_dir / ROW_FILE
+    try:
+        payload = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(payload, dict) or payload.get('settings') != json_safe(dict(settings)):
+        return None
+    values = payload.get('row')
+    names = {f.name for f in fields(SweepRow)}
+    if not isinstance(values, dict) or set(values) != names:
+        return None
+    return SweepRow(**values)

@@ -19,6 +19,7 @@ import sys
 from test.helpers import installed_executable
 from test.test_shutdown import (EXTERNAL_SHUTDOWN, kill_leftovers, SEQUENCES, start_group,
                                 wait_for)
+import textwrap
 import time
 
 import numpy as np
@@ -262,6 +263,38 @@ def test_a_crash_in_the_child_is_a_tracking_failure(small_vocabulary: Path,
     assert stats['untracked'] == 30 - run.tracked >= 19  # the frames never fed count too
     traj = run.trajectory(rig)  # the per-frame poses up to the crash are kept
     assert traj is not None and 8 <= len(traj) <= 11
+
+
+@needs_orbslam3
+def test_a_crash_while_we_write_a_frame_is_reported_not_our_silent_death(
+        small_vocabulary: Path, sequence: Path, tmp_path: Path,
+        ros_env: dict[str, str]) -> None:
+    """The CLIs run with SIGPIPE at its default; a frame written to a dead child must not kill us.
+
+    Twice a whole sweep died without a word when ORB-SLAM3 aborted during its first frames:
+    the next frame went into a closed socket.  Here the child is killed, reaped, and the next
+    frame is written to it, in a process with the CLIs' SIGPIPE disposition.
+    """
+    script = tmp_path / 'crash_mid_write.py'
+    script.write_text(textwrap.dedent(f"""
+        import os, signal, sys, time
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # what cli_argv() does for the CLIs
+        from vslam_weather_ros.slam.orbslam3_runner import run_sequence
+
+        def kill_at_2(proc, reply):
+            if reply.index == 2:
+                os.kill(proc.pid, signal.SIGKILL)
+                while open(f'/proc/{{proc.pid}}/stat').read().rsplit(')', 1)[1].split()[0] != 'Z':
+                    time.sleep(0.01)  # dead (a zombie, its socket closed) before the next frame
+
+        run, _ = run_sequence({str(sequence)!r}, {str(small_vocabulary)!r}, max_frames=12,
+                              observer=kill_at_2)
+        print('RESULT', run.failure.kind if run.failure else None, run.frames, flush=True)
+    """))
+    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         env=ros_env, timeout=300)
+    assert res.returncode == 0, (res.returncode, res.stderr[-2000:])
+    assert 'RESULT crash (SIGKILL)' in res.stdout, res.stdout + res.stderr[-2000:]
 
 
 def _sweep_orbslam3(vocabulary: Path, sequence: Path, tmp_path: Path, env: dict[str, str],

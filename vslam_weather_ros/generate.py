@@ -30,7 +30,7 @@ from pathlib import Path
 import signal
 import threading
 import time
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Sequence
 
 from vslam_weather_ros import __version__
 from vslam_weather_ros.camera import StereoRig
@@ -38,6 +38,7 @@ from vslam_weather_ros.catalog import SequenceSpec
 from vslam_weather_ros.errors import ParameterError, SequenceError, VslamWeatherError
 from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter
 from vslam_weather_ros.frames import Pose
+from vslam_weather_ros.pipes import pipe_errors_not_fatal
 from vslam_weather_ros.sim.camera_workers import CameraProcesses
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, drive_route, SimConfig, Simulator
 from vslam_weather_ros.weather import WeatherParams
@@ -316,28 +317,6 @@ def _worker(spec: SequenceSpec, out_dir: str, options: GenerationOptions, progre
         os._exit(130)
 
 
-@contextlib.contextmanager
-def _pipe_errors_not_fatal() -> Iterator[None]:
-    """Ignore SIGPIPE while a process pool exists, then restore the caller's disposition.
-
-    The CLIs set SIGPIPE to its default (``| head`` ends them quietly), but the pool talks to
-    its workers through pipes: once interrupted workers are gone, the call queue's feeder
-    thread may still write to them, and with SIGPIPE at its default that write killed the
-    whole process (exit -13 instead of 130, and the semaphores were never unlinked:
-    "resource_tracker: ... leaked semaphore objects").  Ignored, the write fails with EPIPE,
-    which multiprocessing handles.
-    """
-    if not hasattr(signal, 'SIGPIPE') or threading.current_thread() is not \
-            threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGPIPE, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGPIPE, previous)
-
-
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """Interrupted: cancel what is queued, stop the running workers, and wait for the teardown.
 
@@ -399,7 +378,7 @@ def generate_many(specs: Sequence[SequenceSpec], out_dir: str | os.PathLike[str]
     opts = replace(opts, camera_processes=False)
     # spawn: a fresh interpreter per worker, no GL/EGL state inherited from the parent.
     context = multiprocessing.get_context('spawn')
-    with _pipe_errors_not_fatal(), ProcessPoolExecutor(
+    with pipe_errors_not_fatal(), ProcessPoolExecutor(
             max_workers=min(jobs, len(specs)), mp_context=context,
             initializer=_init_worker) as pool:
         futures = {pool.submit(_worker, spec, str(out_dir), opts, progress, i % jobs): spec

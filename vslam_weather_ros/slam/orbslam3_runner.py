@@ -21,6 +21,7 @@ up to the crash exist.
 from __future__ import annotations
 
 from collections import Counter
+import contextlib
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
@@ -36,6 +37,7 @@ import numpy as np
 
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
+from vslam_weather_ros.pipes import pipe_errors_not_fatal
 
 #: States ORB-SLAM3 reports (``Tracking::eTrackingState``).
 TRACKED = 'OK'
@@ -391,6 +393,8 @@ def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | 
     t0 = time.perf_counter()
     proc = None
     log = Path(log_path) if log_path else None
+    stack = contextlib.ExitStack()
+    stack.enter_context(pipe_errors_not_fatal())  # a dead child: EPIPE, not our silent death
     try:
         proc = Orbslam3Process(vocabulary, seq.rig, rate_hz, log_path=log,
                                frame_timeout_s=frame_timeout_s)
@@ -419,5 +423,6 @@ def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | 
             proc.close()
             run.events = proc.events
             proc.cleanup()
+        stack.close()
     run.wall_s = time.perf_counter() - t0
     return run, seq.rig

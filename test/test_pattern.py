@@ -68,3 +68,14 @@ def test_script_joins_sweeps_that_split_the_catalog(tmp_path: Path) -> None:
     twice = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'a'),
                             str(tmp_path / 'a')], capture_output=True, text=True, timeout=60)
     assert twice.returncode == 1 and 'urban_default is also in' in twice.stderr, twice.stderr
+
+
+def test_a_median_row_whose_other_runs_crashed_is_still_tracked() -> None:
+    """The sweep notes "1 of 3 runs crashed" on a median row that itself ran to the end."""
+    rows = {r['sequence_id']: r for r in paper_like()}
+    rows['urban_default'] = _row('urban_default', 1.0, crash='1 of 3 runs crashed')
+    checks = {c.name: c.verdict for c in check_pattern(list(rows.values()))}
+    assert checks['urban tracked, <= 2.5x urban_default'] == 'pass', checks
+    rows['urban_default'] = _row('urban_default', 1.0, crash='ORB-SLAM3 crash (SIGABRT) at 9')
+    checks = {c.name: c.verdict for c in check_pattern(list(rows.values()))}
+    assert checks['urban tracked, <= 2.5x urban_default'] == 'fail', checks

@@ -9,6 +9,7 @@ leaves are only reported beside the paper's ratios.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import re
 from typing import Any, Mapping, Sequence
 
 #: Thresholds (documented in docs/evaluation.md): urban worst case is the paper's 2.2x (fog 100)
@@ -32,9 +33,16 @@ class Check:
         return f'{self.verdict.upper():7s} {self.name}: {self.detail}'
 
 
+#: ``crash`` of a median row whose own run did not crash (sweep: "1 of 3 runs crashed").
+OTHER_RUNS_CRASHED = re.compile(r'^\d+ of \d+ runs crashed$')
+
+
 def _tracked(row: Mapping[str, Any]) -> bool:
+    """Scored, covered, one map, and the row's own run did not crash (others may have)."""
+    crash = row.get('crash') or ''
+    own_crash = bool(crash) and not OTHER_RUNS_CRASHED.match(crash)
     return (row.get('paper_metric_m') is not None and row.get('coverage', 0.0) >= TRACKED_COVERAGE
-            and not row.get('new_maps') and not row.get('crash'))
+            and not row.get('new_maps') and not own_crash)
 
 
 def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:

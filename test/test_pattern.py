@@ -7,7 +7,7 @@ from pathlib import Path
 import subprocess
 import sys
 
-from vslam_weather_ros.evaluation.pattern import check_pattern
+from vslam_weather_ros.evaluation.pattern import check_pattern, other_runs_crashed
 
 SCRIPT = Path(__file__).resolve().parent.parent / 'scripts' / 'check_table3_pattern'
 
@@ -73,7 +73,7 @@ def test_script_joins_sweeps_that_split_the_catalog(tmp_path: Path) -> None:
 def test_a_median_row_whose_other_runs_crashed_is_still_tracked() -> None:
     """The sweep notes "1 of 3 runs crashed" on a median row that itself ran to the end."""
     rows = {r['sequence_id']: r for r in paper_like()}
-    rows['urban_default'] = _row('urban_default', 1.0, crash='1 of 3 runs crashed')
+    rows['urban_default'] = _row('urban_default', 1.0, crash=other_runs_crashed(1, 3))
     checks = {c.name: c.verdict for c in check_pattern(list(rows.values()))}
     assert checks['urban tracked, <= 2.5x urban_default'] == 'pass', checks
     rows['urban_default'] = _row('urban_default', 1.0, crash='ORB-SLAM3 crash (SIGABRT) at 9')

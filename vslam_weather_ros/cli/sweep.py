@@ -38,6 +38,7 @@ from vslam_weather_ros.cli.common import cli_argv, print_error
 from vslam_weather_ros.errors import (
     EvaluationError, ParameterError, SequenceError, VslamWeatherError)
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
+from vslam_weather_ros.evaluation.pattern import other_runs_crashed
 from vslam_weather_ros.evaluation.report import atomic_write_text, json_safe, write_report
 from vslam_weather_ros.evaluation.row_store import load_row, save_row
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
@@ -223,7 +224,7 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
     """(note, SweepRow fields) from :meth:`Orbslam3Run.stats`."""
     crash = stats.get('crash', '')
     if stats.get('crashes') and not crash:
-        crash = f'{stats["crashes"]} of {len(stats["runs"])} runs crashed'
+        crash = other_runs_crashed(stats['crashes'], len(stats['runs']))
     parts = [f'{stats["lost"]} frames lost'] if stats.get('lost') else []
     if stats.get('never_initialised'):
         parts.append(f'never initialised ({stats.get("frames", 0)} frames)')

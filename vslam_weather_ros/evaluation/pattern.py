@@ -33,8 +33,13 @@ class Check:
         return f'{self.verdict.upper():7s} {self.name}: {self.detail}'
 
 
-#: ``crash`` of a median row whose own run did not crash (sweep: "1 of 3 runs crashed").
+#: ``crash`` of a median row whose own run did not crash (:func:`other_runs_crashed`).
 OTHER_RUNS_CRASHED = re.compile(r'^\d+ of \d+ runs crashed$')
+
+
+def other_runs_crashed(crashes: int, runs: int) -> str:
+    """What the sweep writes as ``crash`` when only runs other than the median one died."""
+    return f'{crashes} of {runs} runs crashed'
 
 
 def _tracked(row: Mapping[str, Any]) -> bool:

@@ -26,6 +26,8 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
+    # Read by path at run time (nodes/dds_profile.py): installed as a file, never zipped.
+    package_data={PACKAGE: ['nodes/fastdds_writers.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
@@ -34,7 +36,7 @@ setup(
         (os.path.join('share', PACKAGE, 'config'), glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='vslam_weather_ros maintainers',
     maintainer_email='maintainers@vslam-weather.invalid',
     description='Visual-SLAM sequences under controlled weather on MuJoCo and ROS 2',

@@ -46,6 +46,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
+from vslam_weather_ros.nodes.dds_profile import use_package_profile
 
 #: What ends a node cleanly: Ctrl-C and the polite kill.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -280,6 +281,7 @@ def run_node(make_node: Callable[[list[str]], Node], argv: Sequence[str] | None 
     STOP.clear()  # a request left by an earlier node in this process (tests) is not ours
     installed = STOP.install()
     STOP.watch_parent()
+    use_package_profile()  # before the first DDS participant of the process
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: Node | None = None
     code = 0

@@ -24,6 +24,7 @@ from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.formats.native import open_sequence
 from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.generate import generate_sequence, GenerationOptions
+from vslam_weather_ros.nodes import sim as sim_module
 from vslam_weather_ros.nodes.sim import SimNodeConfig
 from vslam_weather_ros.ros.messages import image_to_numpy, msg_to_stamp_ns, odometry_to_pose
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, drive_route, SimConfig
@@ -260,15 +261,17 @@ def test_road_cover_on_terrain_is_refused() -> None:
     assert config.sequence(WeatherParams(rain=0.5)).weather.rain == 0.5
 
 
-def test_camera_processes_auto_follows_what_is_in_the_air() -> None:
+def test_camera_processes_auto_follows_the_cpus_the_node_may_use(monkeypatch) -> None:
     def weather(seq_id: str) -> WeatherParams:
         return SimNodeConfig(seq=seq_id).sequence(None).weather
 
     auto = SimNodeConfig()
-    assert not auto.use_camera_processes(weather('urban_default'))
-    assert not auto.use_camera_processes(WeatherParams(road_wetness=1.0))  # texture only
-    for seq_id in ('urban_rain_100', 'urban_snow_25', 'terrain_dust_100', 'urban_fog_25'):
+    monkeypatch.setattr(sim_module.os, 'sched_getaffinity', lambda pid: {0, 1})
+    for seq_id in ('urban_default', 'terrain_default', 'urban_rain_100', 'terrain_dust_100'):
         assert auto.use_camera_processes(weather(seq_id)), seq_id
+    monkeypatch.setattr(sim_module.os, 'sched_getaffinity', lambda pid: {3})
+    for seq_id in ('urban_default', 'urban_rain_100'):
+        assert not auto.use_camera_processes(weather(seq_id)), seq_id
     assert SimNodeConfig(camera_processes='true').use_camera_processes(weather('urban_default'))
     assert not SimNodeConfig(camera_processes='false').use_camera_processes(
         weather('urban_rain_100'))

@@ -16,8 +16,6 @@ from vslam_weather_ros.errors import WeatherError
 
 PARAMETER_NAMES: tuple[str, ...] = (
     'rain', 'road_wetness', 'snow', 'road_snow', 'leaves', 'road_leaves', 'dust', 'fog')
-#: What falls or floats in front of the cameras (the rest is baked into the road texture).
-AIRBORNE_PARAMETERS = ('rain', 'snow', 'leaves', 'dust', 'fog')
 
 
 @dataclass(frozen=True)
@@ -47,11 +45,6 @@ class WeatherParams:
     @property
     def is_clear(self) -> bool:
         return all(getattr(self, name) == 0.0 for name in PARAMETER_NAMES)
-
-    @property
-    def has_airborne(self) -> bool:
-        """Something in the air (particles or a per-pixel haze): each image costs extra passes."""
-        return any(getattr(self, name) > 0 for name in AIRBORNE_PARAMETERS)
 
     @property
     def has_road_cover(self) -> bool:

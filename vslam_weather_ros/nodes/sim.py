@@ -16,15 +16,15 @@ old weather).  Road cover (``road_*``) is baked into the road texture and
 other parameters shape the world or the car, so changing those needs a restart; the parameter
 service says so.  A thin adapter: every decision is in the core.
 
-Pipeline: by default both cameras render in this process with two llvmpipe threads (both
-cores share each image's rasterisation) and the image messages point at the renderer's
-buffers: rclpy copies each image once, into DDS.  ``camera_processes:=true`` renders the left
-and the right camera in two camera processes instead, one per core, as ``generate`` does
+Pipeline: on two or more CPUs (the default ``camera_processes:=auto``) the left and the right
+camera render in two camera processes, one per core, as ``generate`` does
 (:func:`~vslam_weather_ros.sim.camera_workers.live_frames`), straight into shared memory that
-the messages point at.  With a subscriber process on the same two cores the in-process mode
-measured faster in 6 of 8 comparisons, with 1-9 ms less CPU per pair (docs/simulation.md, Live
-throughput), hence the default.  Same pixels as ``generate`` for the same id and seed either
-way (tested).
+the image messages point at: rclpy copies each image once, into DDS.  ``camera_processes:=false``
+(and ``auto`` on one CPU) renders both cameras in this process with two llvmpipe threads and
+the messages point at the renderer's buffers.  With a subscriber process on the two cores the
+camera processes delivered 30 pairs/s where the node's process reached 23-25
+(docs/simulation.md, Live throughput).  Same pixels as ``generate`` for the same id and seed
+either way (tested).
 """
 
 from __future__ import annotations
@@ -87,10 +87,8 @@ class SimNodeConfig:
         wait_for_subscribers: hold the first frame until an image topic has this many.
         camera_processes: ``true`` renders the two cameras in two processes (one per core,
             as ``generate``), ``false`` both in the node's process (two llvmpipe threads);
-            ``auto`` (default) picks processes when the weather has anything airborne (its
-            per-image passes then use both cores: 29-31 vs 22-25 pairs/s at 30 Hz for
-            urban_rain_100, urban_dust_75, terrain_dust_100) and the node's process for clear
-            air (30 Hz either way, and less CPU beside a SLAM node on the same cores).
+            ``auto`` (default) picks processes when this process may run on two or more CPUs
+            (:func:`camera_processes_pay_off`).
     """
 
     seq: str = 'urban_default'
@@ -129,7 +127,7 @@ class SimNodeConfig:
 
     def use_camera_processes(self, weather: WeatherParams) -> bool:
         if self.camera_processes == 'auto':
-            return weather.has_airborne
+            return camera_processes_pay_off()
         return self.camera_processes == 'true'
 
     @property
@@ -148,6 +146,24 @@ class SimNodeConfig:
             return spec
         return SequenceSpec(spec.id, spec.world, spec.family, spec.level,
                             check_world_weather(spec.world, weather))
+
+
+def camera_processes_pay_off() -> bool:
+    """True when the node may use two or more CPUs: then each camera gets its own process.
+
+    Measured with a subscriber process on the 2-core machine (2026-12-15 21:50, bench_sim,
+    real time): camera processes 30.4 / 30.2 pairs/s for urban_default / terrain_default
+    against 23.9 / 22.8 with both cameras in the node's process, at equal or less CPU per
+    pair (61 vs 64-69 ms with the subscriber); in heavy weather 29-31 against 22-25, since
+    the per-image weather passes then run on both cores.  An earlier, faster hour of the same
+    VM had clear air at 30 Hz either way, which is why ``auto`` once kept clear air in one
+    process.  On a single CPU two processes only add copies.
+    """
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cpus = os.cpu_count() or 1
+    return cpus >= 2
 
 
 class SimNode(Node):

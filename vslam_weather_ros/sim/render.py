@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import os
 import time
 from typing import Protocol, Sequence
 
@@ -35,6 +36,16 @@ from vslam_weather_ros.sim.culling import FrustumCuller, GROUND_GROUP, lod_range
 from vslam_weather_ros.sim.world import SKY_FRACTION_OF_FAR, SKY_NUMERIC
 
 DEFAULT_CAMERAS: tuple[str, str] = ('left_camera', 'right_camera')
+
+#: Mesa llvmpipe sampler flags (``GALLIVM_PERF``), read once per process when the first GL
+#: context is made.  "brilinear" blends two mip levels only near a level transition instead
+#: of everywhere: 13 % less CPU per urban pair and 4 % per terrain pair (800x600, 6 route
+#: poses x 3), for a mean change of 0.1 grey level (p99 1-2, max 15-22; ORB keypoints
+#: unchanged).  Unlike ``GL_LINEAR_MIPMAP_NEAREST`` (-12 %) it shows no mip bands.  Set by
+#: every renderer of this package, so ``generate``, ``sim`` and the camera processes stay
+#: bit-identical; an explicit ``GALLIVM_PERF`` in the environment wins.  Without effect on
+#: GPU drivers.  docs/worlds_and_rendering.md, "Sampler flags".
+LLVMPIPE_PERF_FLAGS = 'brilinear'
 
 #: Rotation of a MuJoCo camera (x right, y up, looking along -z) in a FLU body frame.
 R_FLU_MJCAM = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -257,6 +268,7 @@ class StereoRenderer:
         self._sky_sum = float(np.float32(self._D / np.float32(self.sky_depth_m)))
         self._gl = None
         self._ctx = None
+        os.environ.setdefault('GALLIVM_PERF', LLVMPIPE_PERF_FLAGS)
         try:
             self._gl = mujoco.GLContext(self.width, self.height)
             self._gl.make_current()

@@ -309,3 +309,24 @@ def test_distant_route_views_do_not_look_alike(world: str) -> None:
     assert np.mean(close) >= 0.35, close               # the measure sees the same place
     assert np.mean(far) < 0.5 * np.mean(close), (far, close)
     assert max(near_far) <= 0.3, near_far               # no repeated ground texture
+
+
+def test_centre_dashes_keep_one_per_10_m_but_no_fixed_period() -> None:
+    """A fixed 4 m dash every 10 m let ORB-SLAM3 close false loops in fog at 10 m multiples.
+
+    Each 10 m still holds exactly one dash inside it (cut/reversed strips join up), but the
+    spacing of dash starts varies by metres and the paint by tens of percent.
+    """
+    from vslam_weather_ros.sim.textures import centre_dash_mask
+
+    v = (np.arange(8000) + 0.5) / 8000 * 200.0
+    along, paint = centre_dash_mask(np.random.default_rng(3), v)
+    starts = v[1:][along[1:] & ~along[:-1]]
+    ends = v[:-1][along[:-1] & ~along[1:]]
+    assert len(starts) == len(ends) == 20
+    assert (np.floor(starts / 10.0) == np.floor(ends / 10.0)).all()  # each inside its 10 m
+    assert (np.floor(starts / 10.0) == np.arange(20)).all()
+    spacing = np.diff(starts)
+    assert spacing.std() > 0.7 and spacing.max() - spacing.min() > 2.0, spacing
+    assert 0.65 <= paint[along].min() and paint[along].max() <= 1.0
+    assert paint[along].max() - paint[along].min() > 0.15

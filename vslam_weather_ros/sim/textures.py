@@ -129,9 +129,10 @@ def road_variant(rng: np.random.Generator, *, size: int = 512, width_m: float = 
                  length_m: float = 20.0) -> np.ndarray:
     """One road strip variant: :func:`road` plus its own repairs, cracks, tyre marks, manhole.
 
-    The centre dashes sit symmetrically in every 10 m (``|v mod 10 - 5| < 2``), so a strip
-    reversed along the road keeps the dash rhythm, and the markings are symmetric across it,
-    so a mirrored strip is a valid road too: variants x halves x flips give 32 looks.
+    Every 10 m of the strip holds one centre dash, placed and sized on its own
+    (:func:`centre_dash_mask`), so a strip reversed along the road is still a road with one
+    dash per 10 m, and the markings are symmetric across it, so a mirrored strip is a valid
+    road too.
     """
     img = asphalt(rng, size)
     px_u = size / width_m
@@ -173,11 +174,42 @@ def road_variant(rng: np.random.Generator, *, size: int = 512, width_m: float = 
         _stamp_ellipse(img, cy, cx, 0.8 * r * px_v, 0.8 * r * px_u,
                        np.array([0.33, 0.33, 0.34]))
     edge = (np.abs(np.abs(u) - (width_m / 2.0 - 0.6)) < 0.08)
-    centre = (np.abs(u) < 0.08)[None, :] & (np.abs(v % 10.0 - 5.0) < 2.0)[:, None]
+    dash_along, dash_paint = centre_dash_mask(rng, v)
+    centre = (np.abs(u) < 0.08)[None, :] & dash_along[:, None]
     wear = 0.85 + 0.15 * fbm(rng, size, beta=1.2)[..., None]
     img[:, edge] = (np.array([0.85, 0.85, 0.82]) * wear[:, edge])
-    img[centre] = np.array([0.86, 0.70, 0.18]) * wear[centre]
+    alpha = np.broadcast_to(dash_paint[:, None], centre.shape)[centre][:, None]
+    img[centre] = img[centre] * (1.0 - alpha) + np.array([0.86, 0.70, 0.18]) * wear[centre] * alpha
     return img
+
+
+#: Centre dashes: one per 10 m, its middle 5 +- 1.2 m into the 10 m, 3.0-4.6 m long, paint
+#: 65-100 % covering.  A fixed 4 m dash every 10 m let ORB-SLAM3 close false loops in fog
+#: at whole multiples of 10 m along one street, where the dash corners were the only strong
+#: near features left (the jumps in urban_fog_100: 70 m on one run).
+DASH_PERIOD_M = 10.0
+DASH_CENTRE_JITTER_M = 1.2
+DASH_LENGTH_RANGE_M = (3.0, 4.6)
+DASH_PAINT_RANGE = (0.65, 1.0)
+
+
+def centre_dash_mask(rng: np.random.Generator, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where along ``v`` (metres) a centre dash is painted, and how opaque its paint is.
+
+    Each :data:`DASH_PERIOD_M` holds one dash kept inside it, so the strip can be cut,
+    reversed and joined at any multiple of 10 m and still show one dash per 10 m, while the
+    spacing between consecutive dashes varies by metres.
+    """
+    along = np.zeros(v.shape, bool)
+    paint = np.zeros(v.shape, np.float32)
+    for k in range(int(np.ceil(v.max() / DASH_PERIOD_M))):
+        length = rng.uniform(*DASH_LENGTH_RANGE_M)
+        middle = k * DASH_PERIOD_M + DASH_PERIOD_M / 2.0 + rng.uniform(
+            -DASH_CENTRE_JITTER_M, DASH_CENTRE_JITTER_M)
+        inside = np.abs(v - middle) < length / 2.0
+        along |= inside
+        paint[inside] = rng.uniform(*DASH_PAINT_RANGE)
+    return along, paint
 
 
 def atlas(images: list[np.ndarray], columns: int) -> np.ndarray:

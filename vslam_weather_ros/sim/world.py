@@ -603,8 +603,9 @@ class _UrbanBuilder(_Builder):
         """One leg's road surface: 10 m segments, each a random atlas variant, half and mirror.
 
         No piece of the texture repeats at a fixed period along the road (the 20 m texture
-        repeat made ORB-SLAM3 close false loops); the dash rhythm (10 m) is kept because
-        dashes are symmetric inside each 10 m (see :func:`textures.road_variant`).
+        repeat made ORB-SLAM3 close false loops); each 10 m holds one centre dash of its own
+        place and length, so any cut, reversed or mirrored 10 m still joins its neighbours
+        (see :func:`textures.centre_dash_mask`).
         """
         along = np.array([math.cos(heading), math.sin(heading)])
         across = np.array([-along[1], along[0]])

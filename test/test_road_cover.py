@@ -8,7 +8,9 @@ import pytest
 
 from vslam_weather_ros.errors import WeatherError
 from vslam_weather_ros.sim import textures as tx
-from vslam_weather_ros.sim.road_cover import apply_road_cover, cover_mask, road_material
+from vslam_weather_ros.sim.road_cover import (SLUSH_SHADE, TRACK_OFFSETS_M, TRACK_SHADE,
+                                              apply_road_cover, cover_mask, road_material,
+                                              snow_shade, wheel_tracks)
 from vslam_weather_ros.sim.weather_model import RoadCover
 from vslam_weather_ros.sim.world import build_world
 from vslam_weather_ros.weather import WeatherParams
@@ -25,8 +27,8 @@ def _measured(layer: str, base: np.ndarray, out: np.ndarray) -> float:
     lum_b, lum_o = base.mean(axis=2), out.mean(axis=2)
     if layer == 'wet':
         return float(np.mean(lum_o < 0.85 * lum_b))
-    if layer == 'snow':
-        return float(np.mean((out.min(axis=2) > 0.8) & (out[..., 2] > out[..., 0])
+    if layer == 'snow':  # bright (compacted tracks included), blue-white, not the asphalt
+        return float(np.mean((out.min(axis=2) > 0.45) & (out[..., 2] > out[..., 0])
                              & (np.abs(out - base).max(axis=2) > 0.02)))
     # leaves: saturated warm colour where the asphalt/markings were not
     changed = np.abs(out - base).max(axis=2) > 0.02
@@ -44,9 +46,11 @@ def test_cover_mask_is_exact() -> None:
 @pytest.mark.parametrize('layer', ['wet', 'snow', 'leaves'])
 def test_measured_fraction_within_5_percent(layer: str) -> None:
     base = _base()
+    shade = snow_shade(np.random.default_rng(6), base.shape[0], 1, width_m=10.0,
+                       length_m=20.0, segment_m=10.0)
     for level in LEVELS:
         out, masks = apply_road_cover(base, RoadCover(**{layer: level}),
-                                      np.random.default_rng(5))
+                                      np.random.default_rng(5), shade)
         assert masks[layer].mean() == pytest.approx(level, abs=1e-3)
         measured = _measured(layer, base, out)
         assert abs(measured - level) <= 0.05, (layer, level, measured)
@@ -90,3 +94,31 @@ def test_built_world_road_cover_and_other_textures_untouched() -> None:
     mat_clear = clear.material('road')
     mat_wet = wet.material('road')
     assert mat_wet.specular[0] > mat_clear.specular[0]
+
+
+def test_snow_tracks_join_at_every_cut_and_wander_between() -> None:
+    """At the 10 m cuts of the road mesh each wheel track is at its lane offset (so reversed
+    or mirrored pieces join); in between it wanders; the spots and tracks cover a minority."""
+    u = (np.arange(1000) + 0.5) / 1000 * 10.0 - 5.0
+    v = np.array([0.0, 2.5, 5.0, 7.5, 10.0, 12.5, 15.0, 20.0])
+    wandered = []
+    for seed in range(6):
+        strip = wheel_tracks(np.random.default_rng(seed), u, v, segment_m=10.0)
+        for row, v_m in enumerate(v):
+            for offset in TRACK_OFFSETS_M:
+                cols = (np.abs(u - offset) < 0.5) & (strip[row] < 1.0)
+                if not cols.any():
+                    continue  # a fresh-snow break
+                centre = float(u[cols].mean())
+                if v_m % 10.0 == 0.0:
+                    assert abs(centre - offset) < 0.011, (seed, v_m, offset, centre)
+                else:
+                    wandered.append(abs(centre - offset))
+    assert max(wandered) > 0.03  # the tracks are not ruler-straight
+    shade = snow_shade(np.random.default_rng(2), 768, 3, width_m=10.0, length_m=20.0,
+                       segment_m=10.0)
+    dark = shade < 0.9
+    assert 0.04 < dark.mean() < 0.25, dark.mean()
+    assert not np.array_equal(shade[:256, :256], shade[:256, 256:512])  # strips differ
+    assert shade.min() >= min(TRACK_SHADE[0] - 0.05, SLUSH_SHADE[0]) - 1e-6  # never slush-black
+    assert shade.max() == 1.0

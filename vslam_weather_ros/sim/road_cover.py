@@ -45,12 +45,77 @@ def _noise(rng: np.random.Generator, shape: tuple[int, int], beta: float) -> np.
     return tx.fbm(rng, shape[0], beta=beta)
 
 
-def apply_road_cover(texture_rgb: np.ndarray, cover: RoadCover,
-                     rng: np.random.Generator) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+#: Compacted snow in the wheel paths (lane centres +-2.5 m, wheels +-0.8 m): brightness of
+#: the snow there, its width, and the share of the path left fresh (breaks).  Why: a fully
+#: covered road was one flat white surface, ORB-SLAM3 found 9 % of its keypoints below the
+#: horizon and drifted to 4.1-4.7 m on urban_snow_100 (3 runs, 900 frames; 18x clear air,
+#: paper 1.25x).  Real snowy roads show tyre tracks and slush.
+TRACK_OFFSETS_M = (-3.3, -1.7, 1.7, 3.3)
+TRACK_SHADE = (0.70, 0.88)
+TRACK_HALF_WIDTH_M = (0.11, 0.17)
+TRACK_BREAKS = 0.1
+SLUSH_SHADE = (0.68, 0.85)
+
+
+def snow_shade(rng: np.random.Generator, size: int, cells: int, *, width_m: float,
+               length_m: float, segment_m: float) -> np.ndarray:
+    """Brightness multiplier (<= 1) of snow on a road atlas: wheel tracks and slush spots.
+
+    The atlas is ``cells x cells`` strips, columns across the road (``width_m``), rows along
+    it (``length_m``), cut by the road mesh at every ``segment_m`` and reversed or mirrored
+    there; each strip gets its own tracks (:func:`wheel_tracks`) and spots.
+    """
+    cell = size // cells
+    u = (np.arange(cell) + 0.5) / cell * width_m - width_m / 2.0
+    v = (np.arange(cell) + 0.5) / cell * length_m
+    yy, xx = np.ogrid[:cell, :cell]
+    px_u, px_v = cell / width_m, cell / length_m
+    shade = np.ones((size, size), np.float32)
+    for r in range(cells):
+        for c in range(cells):
+            strip = wheel_tracks(rng, u, v, segment_m)
+            for _ in range(int(rng.integers(4, 12))):
+                cy = rng.uniform(0, cell)
+                cx = (rng.choice(TRACK_OFFSETS_M) + rng.normal(0.0, 0.6) + width_m / 2.0) * px_u
+                radius = rng.uniform(0.1, 0.3)
+                spot = ((yy - cy) / (radius * px_v)) ** 2 + ((xx - cx) / (radius * px_u)) ** 2 < 1
+                strip[spot] = np.minimum(strip[spot], rng.uniform(*SLUSH_SHADE))
+            shade[r * cell:(r + 1) * cell, c * cell:(c + 1) * cell] = strip
+    return shade
+
+
+def wheel_tracks(rng: np.random.Generator, u: np.ndarray, v: np.ndarray,
+                 segment_m: float) -> np.ndarray:
+    """Shade (rows ``v`` along, columns ``u`` across, metres) of the four compacted tracks.
+
+    Each track sits at a lane offset symmetric across the road and wanders only between the
+    mesh cuts (a sum of sines that vanish at every multiple of ``segment_m``), so any two
+    pieces join without a step; its compaction varies along it, with fresh-snow breaks.
+    """
+    strip = np.ones((v.size, u.size), np.float32)
+    for offset in TRACK_OFFSETS_M:
+        wander = sum(rng.uniform(-0.06, 0.06) * np.sin(np.pi * k * v / segment_m)
+                     for k in (1, 2, 3))
+        half = rng.uniform(*TRACK_HALF_WIDTH_M)
+        along = rng.uniform(*TRACK_SHADE) + 0.05 * np.sin(
+            2 * np.pi * v / rng.uniform(2.0, 7.0) + rng.uniform(0, 2 * np.pi))
+        fresh = np.zeros(v.size, bool)
+        for _ in range(rng.poisson(TRACK_BREAKS * float(v.max()) / 2.0)):
+            start = rng.uniform(0.0, float(v.max()))
+            fresh |= (v >= start) & (v < start + rng.uniform(0.4, 2.0))
+        inside = np.abs(u[None, :] - offset - wander[:, None]) < half
+        track = np.where(fresh, 1.0, np.minimum(along, 1.0))[:, None]
+        strip = np.where(inside, np.minimum(strip, track), strip)
+    return strip
+
+
+def apply_road_cover(texture_rgb: np.ndarray, cover: RoadCover, rng: np.random.Generator,
+                     shade: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Blend wet / leaves / snow layers into a float RGB road texture (0..1, HxWx3).
 
     The noise fields are always drawn (all three, in a fixed order), so adding one layer does
-    not change another layer's mask.
+    not change another layer's mask.  ``shade`` (HxW, from :func:`snow_shade`) darkens the
+    snow where cars compacted it.
 
     Returns:
         The new texture (float32) and the mask of each layer (``wet``, ``leaves``, ``snow``).
@@ -80,6 +145,8 @@ def apply_road_cover(texture_rgb: np.ndarray, cover: RoadCover,
     snow = masks['snow']
     if snow.any():
         grain = 0.93 + 0.07 * snow_grain[..., None]
+        if shade is not None:
+            grain = grain * shade[..., None]
         out[snow] = (np.asarray(SNOW_RGB, np.float32) * grain)[snow]
     return np.clip(out, 0.0, 1.0), masks
 

@@ -8,9 +8,9 @@ import pytest
 
 from vslam_weather_ros.errors import WeatherError
 from vslam_weather_ros.sim import textures as tx
-from vslam_weather_ros.sim.road_cover import (SLUSH_SHADE, TRACK_OFFSETS_M, TRACK_SHADE,
-                                              apply_road_cover, cover_mask, road_material,
-                                              snow_shade, wheel_tracks)
+from vslam_weather_ros.sim.road_cover import (apply_road_cover, cover_mask, road_material,
+                                              SLUSH_SHADE, snow_shade, TRACK_OFFSETS_M,
+                                              TRACK_SHADE, wheel_tracks)
 from vslam_weather_ros.sim.weather_model import RoadCover
 from vslam_weather_ros.sim.world import build_world
 from vslam_weather_ros.weather import WeatherParams

@@ -39,7 +39,7 @@ DEFAULT_CAMERAS: tuple[str, str] = ('left_camera', 'right_camera')
 
 #: Mesa llvmpipe sampler flags (``GALLIVM_PERF``), read once per process when the first GL
 #: context is made.  "brilinear" blends two mip levels only near a level transition instead
-#: of everywhere: 13 % less CPU per urban pair and 4 % per terrain pair (800x600, 6 route
+#: of everywhere: 4-8 % less CPU per urban pair and 4 % per terrain pair (800x600, 6 route
 #: poses x 3), for a mean change of 0.1 grey level (p99 1-2, max 15-22; ORB keypoints
 #: unchanged).  Unlike ``GL_LINEAR_MIPMAP_NEAREST`` (-12 %) it shows no mip bands.  Set by
 #: every renderer of this package, so ``generate``, ``sim`` and the camera processes stay

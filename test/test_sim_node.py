@@ -178,8 +178,11 @@ def test_weather_changes_live_and_restart_only_parameters_are_refused(
         assert p.wait(lambda: p.count(topic) >= changed_at + 12, 30.0)
         proc.terminate()
     arrivals = [t for t, _ in p.got[topic]]
-    paced = np.diff(arrivals[changed_at + 1:])
-    assert np.median(paced) > 0.025  # real-time pacing at 30 Hz, not a burst
+    # Real-time pacing: never ahead of the wall clock (unpaced, 160x120 goes out at 100+ Hz).
+    # A node starved of CPU falls behind and then sends what is ready at once, which is
+    # allowed, so the check is on the average rate, not on each interval.
+    span = arrivals[-1] - arrivals[0]
+    assert span >= 0.9 * (len(arrivals) - 1) / 30.0, (span, len(arrivals))
     clear = image_to_numpy(p.msgs(topic)[0]).astype(float)
     foggy = image_to_numpy(p.msgs(topic)[-1]).astype(float)
     # 100 % fog turns the blue sky and the colours to grey airlight, and lowers contrast.

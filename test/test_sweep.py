@@ -169,3 +169,14 @@ def test_bad_arguments(tmp_path: Path) -> None:
         assert res.returncode == code, (args, res.stderr)
         assert message in res.stderr, (args, res.stderr)
     assert not (tmp_path / 'd').exists()
+
+
+def test_the_median_run_ranks_crashed_runs_after_finished_ones() -> None:
+    """A crashed run's metric covers only the frames before the crash: never the median of
+    runs that finished (urban_snow_50, 2026-12-15: 0.26 / 0.28 finished, 0.28 crashed)."""
+    assert sweep.median_run([0.26, 0.28, 0.28], [False, True, False]) == 2
+    assert sweep.median_run([0.26, 0.28, 0.28], [False, False, True]) == 1
+    assert sweep.median_run([0.5, 0.1, 0.3], [False, False, False]) == 2  # plain median
+    assert sweep.median_run([0.22, 0.03, 0.06], [True, True, True]) == 2  # all crashed
+    assert sweep.median_run([None, 0.4, 0.9], [False, True, False]) == 1  # lost ranks last
+    assert sweep.median_run([0.1, 0.2], [True, False]) == 1  # even count: the better middle

@@ -193,9 +193,9 @@ def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: Sw
                         gt: Trajectory) -> tuple[Trajectory | None, dict]:
     """``options.runs`` ORB-SLAM3 runs (it is not deterministic: threads); the median one.
 
-    Each run has its own folder ``run<k>/`` when there are several; the row is the run with the
-    median paper metric (unscorable runs count as infinitely bad), its stats gain ``runs`` (every
-    run's metric, None = lost) and ``crashes`` (how many runs died).
+    Each run has its own folder ``run<k>/`` when there are several; the row is the median run
+    (:func:`median_run`), its stats gain ``runs`` (every run's metric, None = lost) and
+    ``crashes`` (how many runs died).
     """
     if options.runs == 1:
         return run_orbslam3(path, seq_dir, vocabulary, options)
@@ -210,14 +210,24 @@ def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: Sw
             metric = None
         outcomes.append((metric, est, stats))
 
-    def badness(i: int) -> tuple[bool, float]:
-        return outcomes[i][0] is None, outcomes[i][0] or 0.0
-    order = sorted(range(len(outcomes)), key=badness)
-    metric, est, stats = outcomes[order[(len(order) - 1) // 2]]
+    median = median_run([o[0] for o in outcomes], [bool(o[2].get('crash')) for o in outcomes])
+    metric, est, stats = outcomes[median]
     stats = dict(stats, runs=[o[0] for o in outcomes],
-                 crashes=sum(bool(o[2].get('crash')) for o in outcomes),
-                 median_run=order[(len(order) - 1) // 2])
+                 crashes=sum(bool(o[2].get('crash')) for o in outcomes), median_run=median)
     return est, stats
+
+
+def median_run(metrics: Sequence[float | None], crashed: Sequence[bool]) -> int:
+    """Index of the median run: ranked by (unscorable, crashed, paper metric).
+
+    A crashed run's metric covers only the frames before the crash, so it is not comparable
+    with a run that went to the end: it ranks after every finished run.  (By metric alone the
+    2026-12-15 sweep made the crashed run of ``urban_snow_50``, 0.28 m over 731 of 900 frames,
+    the row, beside two finished runs of 0.26 and 0.28 m, and the row counted as untracked.)
+    """
+    order = sorted(range(len(metrics)),
+                   key=lambda i: (metrics[i] is None, crashed[i], metrics[i] or 0.0))
+    return order[(len(order) - 1) // 2]
 
 
 def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:

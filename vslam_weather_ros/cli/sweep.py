@@ -210,10 +210,11 @@ def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: Sw
             metric = None
         outcomes.append((metric, est, stats))
 
-    median = median_run([o[0] for o in outcomes], [bool(o[2].get('crash')) for o in outcomes])
+    metrics = [o[0] for o in outcomes]
+    crashed = [bool(o[2].get('crash')) for o in outcomes]
+    median = median_run(metrics, crashed)
     metric, est, stats = outcomes[median]
-    stats = dict(stats, runs=[o[0] for o in outcomes],
-                 crashes=sum(bool(o[2].get('crash')) for o in outcomes), median_run=median)
+    stats = dict(stats, runs=metrics, crashes=sum(crashed), median_run=median)
     return est, stats
 
 

@@ -46,7 +46,8 @@ def _noise(rng: np.random.Generator, shape: tuple[int, int], beta: float) -> np.
 
 
 #: Compacted snow in the wheel paths (lane centres +-2.5 m, wheels +-0.8 m): brightness of
-#: the snow there, its width, and the share of the path left fresh (breaks).  Why: a fully
+#: the snow there, its half width, and fresh-snow breaks (0.4-2 m each) per 2 m of track,
+#: on average; slush spots.  Why: a fully
 #: covered road was one flat white surface, ORB-SLAM3 found 9 % of its keypoints below the
 #: horizon and drifted to 4.1-4.7 m on urban_snow_100 (3 runs, 900 frames; 18x clear air,
 #: paper 1.25x).  Real snowy roads show tyre tracks and slush.

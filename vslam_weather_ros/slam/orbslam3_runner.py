@@ -21,7 +21,6 @@ up to the crash exist.
 from __future__ import annotations
 
 from collections import Counter
-import contextlib
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
@@ -393,36 +392,34 @@ def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | 
     t0 = time.perf_counter()
     proc = None
     log = Path(log_path) if log_path else None
-    stack = contextlib.ExitStack()
-    stack.enter_context(pipe_errors_not_fatal())  # a dead child: EPIPE, not our silent death
-    try:
-        proc = Orbslam3Process(vocabulary, seq.rig, rate_hz, log_path=log,
-                               frame_timeout_s=frame_timeout_s)
-        log = proc.log_path
-        for i in range(count):
-            left, right = seq.read_images(i)
-            reply = proc.track(i, int(stamps[i]), to_gray(left), to_gray(right))
-            run.states.append(reply.state)
-            run.frame_T_cw.append(reply.T_cw)
-            run.process_ms.append(reply.process_ms)
-            if observer is not None:
-                observer(proc, reply)
-        points = proc.finish()
-        idx = match_stamps([t for t, _ in points], stamps)
-        run.final_T_cw = {i: T for i, (_, T) in zip(idx, points) if i is not None and
-                          T is not None}
-    except ChildFailure as failure:
-        if failure.frame is None and not run.states:
-            raise  # ORB-SLAM3 never started (bad vocabulary or settings): not a tracking result
-        run.failure = failure
-        if failure.frame is not None and len(run.states) == failure.frame:
-            run.states.append('CRASHED')
-            run.frame_T_cw.append(None)
-    finally:
-        if proc is not None:
-            proc.close()
-            run.events = proc.events
-            proc.cleanup()
-        stack.close()
+    with pipe_errors_not_fatal():  # a dead child: EPIPE, not our silent death
+        try:
+            proc = Orbslam3Process(vocabulary, seq.rig, rate_hz, log_path=log,
+                                   frame_timeout_s=frame_timeout_s)
+            log = proc.log_path
+            for i in range(count):
+                left, right = seq.read_images(i)
+                reply = proc.track(i, int(stamps[i]), to_gray(left), to_gray(right))
+                run.states.append(reply.state)
+                run.frame_T_cw.append(reply.T_cw)
+                run.process_ms.append(reply.process_ms)
+                if observer is not None:
+                    observer(proc, reply)
+            points = proc.finish()
+            idx = match_stamps([t for t, _ in points], stamps)
+            run.final_T_cw = {i: T for i, (_, T) in zip(idx, points) if i is not None and
+                              T is not None}
+        except ChildFailure as failure:
+            if failure.frame is None and not run.states:
+                raise  # ORB-SLAM3 never started (bad vocabulary or settings): no tracking result
+            run.failure = failure
+            if failure.frame is not None and len(run.states) == failure.frame:
+                run.states.append('CRASHED')
+                run.frame_T_cw.append(None)
+        finally:
+            if proc is not None:
+                proc.close()
+                run.events = proc.events
+                proc.cleanup()
     run.wall_s = time.perf_counter() - t0
     return run, seq.rig

@@ -131,6 +131,8 @@ def test_urban_has_a_suburb_and_terrain_far_fewer_objects() -> None:
     assert counts['roof'] >= 80
     assert counts['shadow'] >= 40     # contact shadows under trees and parked cars
     assert counts['road'] >= 70       # 10 m road segments, each its own piece of the atlas
+    # ... and no two of the route's segments show the same piece the same way (road_pieces)
+    assert counts['road'] <= 4 * 2 * world_mod.ROAD_ATLAS_COLUMNS ** 2
     assert counts['sidewalk'] >= 40   # sidewalks and garden paths
     assert counts['paint'] >= 8       # parked cars
     assert counts['fence'] >= 30

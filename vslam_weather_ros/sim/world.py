@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 import cv2
 import mujoco
@@ -27,6 +27,7 @@ from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import textures as tx
 from vslam_weather_ros.sim.culling import GROUND_GROUP, lod_name, LOD_SWITCH_NUMERIC
 from vslam_weather_ros.sim.ground_mesh import grid_normals, Regions, tile_parts
+from vslam_weather_ros.sim.road_pieces import road_pieces, RoadPiece
 from vslam_weather_ros.sim.static_mesh import add_mesh_geom, StaticBatcher
 from vslam_weather_ros.weather import WeatherParams
 
@@ -71,9 +72,13 @@ SUN_DIRECTION = np.array([0.45, 0.35, -0.82]) / np.linalg.norm([0.45, 0.35, -0.8
 ROAD_WIDTH_M = 10.0
 #: The road is drawn in segments this long, each with its own piece of the road atlas.
 ROAD_SEGMENT_M = 10.0
-ROAD_ATLAS_COLUMNS = 3
+#: The road atlas holds this many variants squared (see :mod:`road_pieces`).
+ROAD_ATLAS_COLUMNS = 4
 SIDEWALK_WIDTH_M = 2.5
 SIDEWALK_PERIOD_M = 10.0
+#: Slabs per sidewalk texture repeat, each way (0.625 m slabs).  Each 10 m of a sidewalk shows
+#: the texture shifted by a whole number of slabs, so the joints stay one lattice.
+SIDEWALK_SLABS = 16
 CURB_HEIGHT_M = 0.12
 
 
@@ -210,12 +215,12 @@ def route_pose_at(world: WorldSpec, s_m: float) -> tuple[np.ndarray, float]:
 def _road_texture(rng: np.random.Generator, weather: WeatherParams) -> np.ndarray:
     """Road surface atlas (float RGB, square).  Road cover plugs in HERE.
 
-    3 x 3 variants of a 10 m x 20 m strip (:func:`textures.road_variant`, columns across the
-    road, rows along it); the road mesh picks a variant, half and mirror per 10 m segment
-    (:data:`ROAD_ATLAS_COLUMNS`).  Wet/snow/leaf cover is blended in by
-    :mod:`vslam_weather_ros.sim.road_cover` (seeded mask whose covered fraction of the atlas
-    equals the level).  Its noise comes from a *spawned* generator, so the world's other
-    textures are identical in every weather.
+    4 x 4 variants of a 10 m x 20 m strip (:func:`textures.road_variant`, columns across the
+    road, rows along it); the road mesh deals a variant, half and orientation per 10 m
+    segment (:data:`ROAD_ATLAS_COLUMNS`, :func:`road_pieces.road_pieces`).  Wet/snow/leaf
+    cover is blended in by :mod:`vslam_weather_ros.sim.road_cover` (seeded mask whose
+    covered fraction of the atlas equals the level).  Its noise comes from a *spawned*
+    generator, so the world's other textures are identical in every weather.
     """
     from vslam_weather_ros.sim.road_cover import apply_road_cover, snow_shade
     from vslam_weather_ros.sim.weather_model import weather_model
@@ -476,8 +481,9 @@ class _UrbanBuilder(_Builder):
         # Its own stream: road cover may draw any number of samples without changing any
         # other texture, so two weathers differ on the road only.
         self.texture('road', _road_texture(self.rng('road'), self.weather))
-        # 10 m of slabs per texture repeat, each strip at its own offset (SIDEWALK_PERIOD_M).
-        self.material('sidewalk', self.texture('sidewalk', tx.concrete(rng, 1024)),
+        # 10 m of slabs per texture repeat, each 10 m of a strip at its own offset (roads()).
+        self.material('sidewalk', self.texture('sidewalk', tx.concrete(
+            rng, 1024, slab_px=1024 // SIDEWALK_SLABS)),
                       texrepeat=(1.0 / SIDEWALK_PERIOD_M, 1.0 / SIDEWALK_PERIOD_M),
                       texuniform=True)
         # Walls, doors, chimneys, wheels: one atlas (face-mapped, matte).  Two facade
@@ -567,14 +573,14 @@ class _UrbanBuilder(_Builder):
         half = ROAD_WIDTH_M / 2.0
         roads: list[_OrientedRect] = []
         self.material('road', 'road', **_road_material(self.weather))
-        rng = self.rng('road layout')
+        pieces = road_pieces(self.rng('road layout'), ROAD_ATLAS_COLUMNS ** 2)
         for i, (a, b) in enumerate(self._road_segments()):
             length = float(np.linalg.norm(b - a)) + ROAD_WIDTH_M
             heading = math.atan2(b[1] - a[1], b[0] - a[0])
             centre = (a + b) / 2.0
             roads.append(_OrientedRect(centre, heading, length / 2.0, half))
             # Legs overlap at the corners: each sits 3 mm above the previous (no z-fighting).
-            self.road_strip(rng, centre, heading, length, 0.02 + 0.003 * i)
+            self.road_strip(pieces, centre, heading, length, 0.02 + 0.003 * i)
             self.occupied.add(roads[-1].bounds())
         side_w = SIDEWALK_WIDTH_M
         layout = self.rng('sidewalk layout')
@@ -582,33 +588,50 @@ class _UrbanBuilder(_Builder):
             length = float(np.linalg.norm(b - a))
             u = (b - a) / length
             n_left = np.array([-u[1], u[0]])
-            heading = math.atan2(u[1], u[0])
             for side in (-1.0, 1.0):
                 start = a + n_left * side * (half + side_w / 2.0)
-                pieces = [(-half - side_w, length + half + side_w)]
+                spans = [(-half - side_w, length + half + side_w)]
                 for other, road in enumerate(roads):
                     if other == own:
                         continue
                     cut = road.clip_line(start, u, pad=side_w / 2.0)
                     if cut is not None:
-                        pieces = _subtract(pieces, cut)
-                for s0, s1 in pieces:
+                        spans = _subtract(spans, cut)
+                for s0, s1 in spans:
                     if s1 - s0 < 4.0:  # slivers left between crossing roads
                         continue
-                    c = start + u * (s0 + s1) / 2.0
-                    strip = _OrientedRect(c, heading, (s1 - s0) / 2.0, side_w / 2.0)
-                    self.geom('box', (strip.half_long, strip.half_wide, CURB_HEIGHT_M / 2.0),
-                              (c[0], c[1], CURB_HEIGHT_M / 2.0), material='sidewalk',
-                              quat=_yaw_quat(heading),
-                              uv_offset=tuple(layout.uniform(0.0, 1.0, 2)))
-                    self.occupied.add(strip.bounds())
+                    self.sidewalk_strip(layout, start + u * s0, u, s1 - s0)
 
-    def road_strip(self, rng: np.random.Generator, centre: np.ndarray, heading: float,
+    def sidewalk_strip(self, rng: np.random.Generator, start: np.ndarray, u: np.ndarray,
+                       length: float) -> None:
+        """A curbed sidewalk from ``start`` along unit ``u``: 10 m boxes, each its own slabs.
+
+        One box per strip repeated the texture exactly every 10 m, on both sides of every
+        street: what the road atlas fixed for the road (false loops in fog, issue 9).  Each
+        10 m box shifts the texture by a random whole number of slabs along and across, so
+        the joints run on without a step while the stains and cracks of the slabs do not.
+        """
+        heading = math.atan2(u[1], u[0])
+        base = rng.uniform(0.0, 1.0, 2)
+        for t0 in np.arange(0.0, length, SIDEWALK_PERIOD_M):
+            t1 = min(t0 + SIDEWALK_PERIOD_M, length)
+            shift = rng.integers(SIDEWALK_SLABS, size=2) / SIDEWALK_SLABS
+            # Texture u is metres from the box's own end: t0 / period keeps the lattice.
+            offset = (base[0] + t0 / SIDEWALK_PERIOD_M + shift[0], base[1] + shift[1])
+            c = start + u * (t0 + t1) / 2.0
+            box = _OrientedRect(c, heading, (t1 - t0) / 2.0, SIDEWALK_WIDTH_M / 2.0)
+            self.geom('box', (box.half_long, box.half_wide, CURB_HEIGHT_M / 2.0),
+                      (c[0], c[1], CURB_HEIGHT_M / 2.0), material='sidewalk',
+                      quat=_yaw_quat(heading), uv_offset=offset)
+            self.occupied.add(box.bounds())
+
+    def road_strip(self, pieces: Iterator[RoadPiece], centre: np.ndarray, heading: float,
                    length: float, top: float) -> None:
-        """One leg's road surface: 10 m segments, each a random atlas variant, half and mirror.
+        """One leg's road surface: 10 m segments, each the next piece dealt from ``pieces``.
 
         No piece of the texture repeats at a fixed period along the road (the 20 m texture
-        repeat made ORB-SLAM3 close false loops); each 10 m holds one centre dash of its own
+        repeat made ORB-SLAM3 close false loops), nor soon (:mod:`road_pieces`: the random
+        draws it replaces repeated 32 of 80 segments); each 10 m holds one centre dash of its own
         place and length, so any cut, reversed or mirrored 10 m still joins its neighbours
         (see :func:`textures.centre_dash_mask`).
         """
@@ -621,10 +644,9 @@ class _UrbanBuilder(_Builder):
         normals = np.tile([0.0, 0.0, 1.0], (4, 1))
         for s0 in np.arange(0.0, length, ROAD_SEGMENT_M):
             s1 = min(s0 + ROAD_SEGMENT_M, length)
-            variant = int(rng.integers(ROAD_ATLAS_COLUMNS ** 2))
-            row, col = divmod(variant, ROAD_ATLAS_COLUMNS)
-            half = int(rng.integers(2))
-            mirror, reverse = rng.integers(2, size=2)
+            piece = next(pieces)
+            row, col = divmod(piece.variant, ROAD_ATLAS_COLUMNS)
+            half, mirror, reverse = piece.half, piece.mirror, piece.reverse
             # Texture v runs along the road: 0..1 of a variant is 2 segments.
             v0 = (row + (half + (s0 % ROAD_SEGMENT_M) / ROAD_SEGMENT_M) / 2.0) * cell
             v1 = v0 + (s1 - s0) / ROAD_SEGMENT_M / 2.0 * cell

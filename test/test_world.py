@@ -265,10 +265,11 @@ def test_world_pairs_are_stereo_consistent(world: str) -> None:
     assert np.median(np.abs(disparity[valid] - expected[valid])) < 0.5
 
 
-def _route_descriptors(world: str, places_m: list[float], max_depth_m: float) -> dict:
+def _route_descriptors(world: str, places_m: list[float], max_depth_m: float,
+                       seed: int = 1) -> dict:
     """ORB descriptors of the left view at each arc length (full image and near ground)."""
     rig = StereoRig.paper()
-    ws = build_world(world, seed=1)
+    ws = build_world(world, seed=seed)
     add_stereo_cameras(ws.spec.worldbody.add_body(name='rig', mocap=True), rig)
     m = ws.spec.compile()
     d = mujoco.MjData(m)
@@ -311,6 +312,22 @@ def test_distant_route_views_do_not_look_alike(world: str) -> None:
     assert np.mean(close) >= 0.35, close               # the measure sees the same place
     assert np.mean(far) < 0.5 * np.mean(close), (far, close)
     assert max(near_far) <= 0.3, near_far               # no repeated ground texture
+
+
+def test_no_two_stretches_of_the_suburb_road_look_alike() -> None:
+    """Every pair of views >= 30 m apart on the first 300 m (every 5 m, seed 0 as the
+    sequences), near ground only: none shares a third of its keypoints.
+
+    Random road pieces drawn with replacement repeated 32 of the route's 80 segments; two
+    views 40 m apart then shared 0.93 (35/75 m, where ORB-SLAM3 closed a false loop in fog in
+    3 of 3 runs) and 190/220 m 0.94.  With the dealt pieces (road_pieces) and the shifted
+    sidewalk slabs the largest share is 0.14 here and 0.18 over the whole route.
+    """
+    places = [float(s) for s in np.arange(5.0, 301.0, 5.0)]
+    desc = _route_descriptors('urban', places, max_depth_m=12.0, seed=0)
+    worst = max((near_duplicate_fraction(desc[a][1], desc[b][1]), a, b)
+                for a in places for b in places if b - a >= 30.0)
+    assert worst[0] <= 0.33, worst
 
 
 def test_centre_dashes_keep_one_per_10_m_but_no_fixed_period() -> None:

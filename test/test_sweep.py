@@ -180,3 +180,7 @@ def test_the_median_run_ranks_crashed_runs_after_finished_ones() -> None:
     assert sweep.median_run([0.22, 0.03, 0.06], [True, True, True]) == 2  # all crashed
     assert sweep.median_run([None, 0.4, 0.9], [False, True, False]) == 1  # lost ranks last
     assert sweep.median_run([0.1, 0.2], [True, False]) == 1  # even count: the better middle
+    # Among crashed runs, the one that tracked longer first (urban_snow, 2026-12-18: crashed at
+    # frames 681 and 222 beside one finished run; the 222-frame run was the row).
+    assert sweep.median_run([0.29, 0.06, 0.43], [True, True, False], [681, 222, 900]) == 0
+    assert sweep.median_run([0.29, 0.06, 0.43], [True, True, False]) == 1  # no counts: metric

@@ -212,22 +212,28 @@ def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: Sw
 
     metrics = [o[0] for o in outcomes]
     crashed = [bool(o[2].get('crash')) for o in outcomes]
-    median = median_run(metrics, crashed)
+    median = median_run(metrics, crashed, [int(o[2].get('tracked') or 0) for o in outcomes])
     metric, est, stats = outcomes[median]
     stats = dict(stats, runs=metrics, crashes=sum(crashed), median_run=median)
     return est, stats
 
 
-def median_run(metrics: Sequence[float | None], crashed: Sequence[bool]) -> int:
-    """Index of the median run: ranked by (unscorable, crashed, paper metric).
+def median_run(metrics: Sequence[float | None], crashed: Sequence[bool],
+               tracked: Sequence[int] | None = None) -> int:
+    """Index of the median run: ranked by (unscorable, crashed, frames tracked, metric).
 
     A crashed run's metric covers only the frames before the crash, so it is not comparable
     with a run that went to the end: it ranks after every finished run.  (By metric alone the
     2026-12-15 sweep made the crashed run of ``urban_snow_50``, 0.28 m over 731 of 900 frames,
     the row, beside two finished runs of 0.26 and 0.28 m, and the row counted as untracked.)
+    Among crashed runs the one that got further (``tracked`` frames) ranks first, for the
+    same reason: a small metric over the first 222 frames is not a better run than one that
+    crashed at frame 681 (urban_snow, 2026-12-18).
     """
+    got = tracked if tracked is not None else [0] * len(metrics)
     order = sorted(range(len(metrics)),
-                   key=lambda i: (metrics[i] is None, crashed[i], metrics[i] or 0.0))
+                   key=lambda i: (metrics[i] is None, crashed[i],
+                                  -got[i] if crashed[i] else 0, metrics[i] or 0.0))
     return order[(len(order) - 1) // 2]
 
 

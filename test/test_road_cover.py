@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import cv2
 import mujoco
 import numpy as np
 import pytest
 
 from vslam_weather_ros.errors import WeatherError
 from vslam_weather_ros.sim import textures as tx
-from vslam_weather_ros.sim.road_cover import (apply_road_cover, cover_mask, road_material,
-                                              SLUSH_SHADE, snow_shade, TRACK_OFFSETS_M,
-                                              TRACK_SHADE, wheel_tracks)
+from vslam_weather_ros.sim.road_cover import (apply_road_cover, cover_mask, GRIT_PER_M2,
+                                              GRIT_SHADE, road_material, SLUSH_SHADE,
+                                              snow_shade, TRACK_OFFSETS_M, TRACK_SHADE,
+                                              wheel_tracks)
 from vslam_weather_ros.sim.weather_model import RoadCover
 from vslam_weather_ros.sim.world import build_world
 from vslam_weather_ros.weather import WeatherParams
@@ -120,5 +122,25 @@ def test_snow_tracks_join_at_every_cut_and_wander_between() -> None:
     dark = shade < 0.9
     assert 0.04 < dark.mean() < 0.25, dark.mean()
     assert not np.array_equal(shade[:256, :256], shade[:256, 256:512])  # strips differ
-    assert shade.min() >= min(TRACK_SHADE[0] - 0.05, SLUSH_SHADE[0]) - 1e-6  # never slush-black
+    assert shade.min() >= min(TRACK_SHADE[0] - 0.05, SLUSH_SHADE[0], GRIT_SHADE[0]) - 1e-6
     assert shade.max() == 1.0
+
+
+def test_snow_has_grit_flecks_and_broken_tracks() -> None:
+    """Corners on a white road: with smooth straight tracks only, ORB-SLAM3 was 4.3x clear
+    air on urban_snow_100 (the edges along the motion pin nothing); grit and breaks fixed it."""
+    shade = snow_shade(np.random.default_rng(5), 1024, 2, width_m=10.0, length_m=20.0,
+                       segment_m=10.0)
+    dark = (shade <= GRIT_SHADE[1]).astype(np.uint8)
+    count, _, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
+    px_area_m2 = (10.0 / 512) * (20.0 / 512)
+    flecks = [a for a in stats[1:, cv2.CC_STAT_AREA] if a * px_area_m2 < 0.006]  # < ~8 cm
+    per_m2 = len(flecks) / (4 * 10.0 * 20.0)
+    print('grit flecks per m2', per_m2)
+    assert 0.5 * GRIT_PER_M2 <= per_m2 <= 1.2 * GRIT_PER_M2, per_m2
+    u = (np.arange(512) + 0.5) / 512 * 10.0 - 5.0
+    v = (np.arange(2000) + 0.5) / 100.0            # 20 m at 1 cm
+    strip = wheel_tracks(np.random.default_rng(6), u, v, segment_m=10.0)
+    for offset in TRACK_OFFSETS_M:
+        on = (strip[:, np.argmin(np.abs(u - offset))] < 1.0).astype(int)
+        assert np.count_nonzero(np.diff(on) == 1) >= 2, offset   # broken at least twice

@@ -46,16 +46,27 @@ def _noise(rng: np.random.Generator, shape: tuple[int, int], beta: float) -> np.
 
 
 #: Compacted snow in the wheel paths (lane centres +-2.5 m, wheels +-0.8 m): brightness of
-#: the snow there, its half width, and fresh-snow breaks (0.4-2 m each) per 2 m of track,
+#: the snow there, its half width, and fresh-snow breaks (0.2-1.2 m each) per 2 m of track,
 #: on average; slush spots.  Why: a fully
 #: covered road was one flat white surface, ORB-SLAM3 found 9 % of its keypoints below the
 #: horizon and drifted to 4.1-4.7 m on urban_snow_100 (3 runs, 900 frames; 18x clear air,
 #: paper 1.25x).  Real snowy roads show tyre tracks and slush.
+#: The tracks' edges are ragged by up to TRACK_RAGGED_M (compacted snow crumbles at the
+#: sides), breaks come every few metres, and grit (sand against ice: GRIT_PER_M2 flecks of
+#: 3-7 cm) lies on the snow.  Why: with straight, smooth-edged tracks ORB-SLAM3 was still
+#: 4.3x worse than clear air on urban_snow_100 (2026-12-18, 3 runs: 1.24 / 1.56 / 1.23 m),
+#: while 75 % snow (asphalt showing between drifts) was 0.55x: the only road keypoints sat on
+#: straight edges running along the direction of travel, which slide along themselves from
+#: frame to frame and pin no position along the road.  Breaks, ragged edges and grit are
+#: corners: with them 0.21 / 0.26 / 0.19 m on the same frames (0.72x clear air).
 TRACK_OFFSETS_M = (-3.3, -1.7, 1.7, 3.3)
 TRACK_SHADE = (0.70, 0.88)
 TRACK_HALF_WIDTH_M = (0.11, 0.17)
-TRACK_BREAKS = 0.1
+TRACK_RAGGED_M = 0.05
+TRACK_BREAKS = 0.35
 SLUSH_SHADE = (0.68, 0.85)
+GRIT_SHADE = (0.55, 0.80)
+GRIT_PER_M2 = 2.0
 
 
 def snow_shade(rng: np.random.Generator, size: int, cells: int, *, width_m: float,
@@ -81,8 +92,25 @@ def snow_shade(rng: np.random.Generator, size: int, cells: int, *, width_m: floa
                 radius = rng.uniform(0.1, 0.3)
                 spot = ((yy - cy) / (radius * px_v)) ** 2 + ((xx - cx) / (radius * px_u)) ** 2 < 1
                 strip[spot] = np.minimum(strip[spot], rng.uniform(*SLUSH_SHADE))
+            _scatter_grit(rng, strip, GRIT_PER_M2 * width_m * length_m, px_u, px_v)
             shade[r * cell:(r + 1) * cell, c * cell:(c + 1) * cell] = strip
     return shade
+
+
+def _scatter_grit(rng: np.random.Generator, strip: np.ndarray, count: float, px_u: float,
+                  px_v: float) -> None:
+    """Darken ``count`` (Poisson mean) grit flecks of 3-7 cm into ``strip`` in place."""
+    rows, cols = strip.shape
+    for _ in range(rng.poisson(count)):
+        radius = rng.uniform(0.015, 0.035)
+        ry, rx = max(radius * px_v, 0.7), max(radius * px_u, 0.7)
+        cy, cx = rng.uniform(0, rows), rng.uniform(0, cols)
+        y0, y1 = max(int(cy - ry), 0), min(int(cy + ry) + 2, rows)
+        x0, x1 = max(int(cx - rx), 0), min(int(cx + rx) + 2, cols)
+        yy, xx = np.ogrid[y0:y1, x0:x1]
+        fleck = ((yy + 0.5 - cy) / ry) ** 2 + ((xx + 0.5 - cx) / rx) ** 2 < 1
+        block = strip[y0:y1, x0:x1]
+        block[fleck] = np.minimum(block[fleck], rng.uniform(*GRIT_SHADE))
 
 
 def wheel_tracks(rng: np.random.Generator, u: np.ndarray, v: np.ndarray,
@@ -91,23 +119,33 @@ def wheel_tracks(rng: np.random.Generator, u: np.ndarray, v: np.ndarray,
 
     Each track sits at a lane offset symmetric across the road and wanders only between the
     mesh cuts (a sum of sines that vanish at every multiple of ``segment_m``), so any two
-    pieces join without a step; its compaction varies along it, with fresh-snow breaks.
+    pieces join without a step; so does the raggedness of its two edges.  Its compaction
+    varies along it, with fresh-snow breaks.
     """
     strip = np.ones((v.size, u.size), np.float32)
+    at_cut = np.abs(np.sin(np.pi * v / segment_m))  # 0 at every cut
     for offset in TRACK_OFFSETS_M:
         wander = sum(rng.uniform(-0.06, 0.06) * np.sin(np.pi * k * v / segment_m)
                      for k in (1, 2, 3))
         half = rng.uniform(*TRACK_HALF_WIDTH_M)
+        ragged = [TRACK_RAGGED_M * at_cut * _rough(rng, v, 0.08) for _ in range(2)]
         along = rng.uniform(*TRACK_SHADE) + 0.05 * np.sin(
             2 * np.pi * v / rng.uniform(2.0, 7.0) + rng.uniform(0, 2 * np.pi))
         fresh = np.zeros(v.size, bool)
         for _ in range(rng.poisson(TRACK_BREAKS * float(v.max()) / 2.0)):
             start = rng.uniform(0.0, float(v.max()))
-            fresh |= (v >= start) & (v < start + rng.uniform(0.4, 2.0))
-        inside = np.abs(u[None, :] - offset - wander[:, None]) < half
+            fresh |= (v >= start) & (v < start + rng.uniform(0.2, 1.2))
+        across = u[None, :] - offset - wander[:, None]
+        inside = (across > -half - ragged[0][:, None]) & (across < half + ragged[1][:, None])
         track = np.where(fresh, 1.0, np.minimum(along, 1.0))[:, None]
         strip = np.where(inside, np.minimum(strip, track), strip)
     return strip
+
+
+def _rough(rng: np.random.Generator, v: np.ndarray, scale_m: float) -> np.ndarray:
+    """Noise in [-1, 1] along ``v`` (metres) with features about ``scale_m`` long."""
+    knots = np.arange(0.0, float(v.max()) + 2 * scale_m, scale_m)
+    return np.interp(v, knots, rng.uniform(-1.0, 1.0, knots.size))
 
 
 def apply_road_cover(texture_rgb: np.ndarray, cover: RoadCover, rng: np.random.Generator,

@@ -15,3 +15,4 @@ orbslam3:
     queue_size: 90               # pairs queued for ORB-SLAM3 (~1 MB each at 800x600); oldest dropped
     frame_timeout_s: 60.0        # a frame unanswered this long is a hang (child killed)
     log_path: ''                 # keep ORB-SLAM3's own output here ('' = a temporary file)
+    loop_closing: true           # false: loopClosing: 0 (no loop closing thread, no SO3::exp aborts)

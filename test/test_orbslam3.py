@@ -208,6 +208,16 @@ def test_offline_orbslam3_tracks_a_generated_sequence(small_vocabulary: Path, se
     assert abs(other['paper_mean_error_m'] - metrics['paper_mean_error_m']) < 1e-6
 
 
+@needs_orbslam3
+def test_orbslam3_runs_without_loop_closing(small_vocabulary: Path, sequence: Path) -> None:
+    """``loopClosing: 0`` (the upstream SO3::exp aborts came from that thread): it tracks."""
+    from vslam_weather_ros.slam.orbslam3_runner import run_sequence
+
+    run, _ = run_sequence(sequence, small_vocabulary, max_frames=30, loop_closing=False)
+    assert run.failure is None and run.tracked >= 28, run.summary()
+    assert run.events.get('loops', 0) == 0
+
+
 LOOP_FREE_FRAMES = 300
 
 

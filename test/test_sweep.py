@@ -171,6 +171,13 @@ def test_bad_arguments(tmp_path: Path) -> None:
     assert not (tmp_path / 'd').exists()
 
 
+def test_loop_closing_off_is_part_of_the_row_settings_only_when_off(tmp_path: Path) -> None:
+    """Rows of sweeps made before the switch existed (loop closing on) stay resumable."""
+    base = dict(specs=(), out=str(tmp_path), slam='orbslam3')
+    assert 'loop_closing' not in sweep.SweepOptions(**base).row_settings
+    assert sweep.SweepOptions(**base, loop_closing=False).row_settings['loop_closing'] is False
+
+
 def test_the_median_run_ranks_crashed_runs_after_finished_ones() -> None:
     """A crashed run's metric covers only the frames before the crash: never the median of
     runs that finished (urban_snow_50, 2026-12-15: 0.26 / 0.28 finished, 0.28 crashed)."""

@@ -110,3 +110,20 @@ def test_euroc_from_bag_encodes_same_pixels(native: Path, tmp_path: Path) -> Non
     rec = seq.records[2]
     img = read_png_rgb(tmp_path / 'eu' / 'mav0' / 'cam1' / 'data' / f'{rec.stamp_ns}.png')
     assert np.array_equal(img, seq.read_images(2)[1])
+
+
+def test_orbslam3_settings_switch_loop_closing_off_only_when_asked(tmp_path: Path) -> None:
+    from vslam_weather_ros.camera import StereoRig
+    from vslam_weather_ros.formats.euroc import orbslam3_settings
+
+    rig = StereoRig.paper(160, 120)
+    for loop_closing in (True, False):
+        path = tmp_path / f'lc{int(loop_closing)}.yaml'
+        path.write_text(orbslam3_settings(rig, 30.0, loop_closing=loop_closing))
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        node = fs.getNode('loopClosing')
+        if loop_closing:
+            assert node.empty()                    # ORB-SLAM3's default: on
+        else:
+            assert node.isInt() and int(node.real()) == 0
+        fs.release()

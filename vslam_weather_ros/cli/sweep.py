@@ -71,6 +71,7 @@ class SweepOptions:
     progress: bool = True
     vocabulary: str | None = None
     frame_timeout_s: float = 60.0
+    loop_closing: bool = True
     runs: int = 1
     baseline: bool = False
     resume: bool = False
@@ -78,10 +79,13 @@ class SweepOptions:
     @property
     def row_settings(self) -> dict:
         """What makes two rows comparable (``--resume`` reuses a row only under these)."""
-        return {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
-                'width': self.width, 'height': self.height, 'seed': self.seed,
-                'vocabulary': self.vocabulary, 'vo_params': self.vo_params,
-                'rate': self.rate}
+        settings = {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
+                    'width': self.width, 'height': self.height, 'seed': self.seed,
+                    'vocabulary': self.vocabulary, 'vo_params': self.vo_params,
+                    'rate': self.rate}
+        if not self.loop_closing:  # only then: rows of earlier sweeps stay resumable
+            settings['loop_closing'] = False
+        return settings
 
 
 # --------------------------------------------------------------------------- sequences
@@ -159,7 +163,8 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
     try:
         run, rig = run_sequence(path, vocabulary, max_frames=options.max_frames,
                                 log_path=work_dir / 'orbslam3.log',
-                                frame_timeout_s=options.frame_timeout_s)
+                                frame_timeout_s=options.frame_timeout_s,
+                                loop_closing=options.loop_closing)
     except ChildFailure as failure:  # did not even start: still a row, never a lost sweep
         stats = {'frames': 0, 'tracked': 0, 'untracked': options.max_frames or 0,
                  'crash': f'{failure} (at start-up)', 'crash_frame': None}
@@ -476,6 +481,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='ORB-SLAM3 vocabulary (ORBvoc.txt); default: ours, built and cached')
     p.add_argument('--frame-timeout', type=float, default=60.0, metavar='S',
                    help='--slam orbslam3: a frame unanswered this long is a hang')
+    p.add_argument('--no-loop-closing', dest='loop_closing', action='store_false',
+                   help='--slam orbslam3: switch its loop closing off (loopClosing: 0): no '
+                   'false loops and none of the upstream SO3::exp aborts, but no loop check')
     p.add_argument('--runs', type=int, default=1, metavar='N',
                    help='--slam orbslam3: runs per sequence, the row is the median one '
                    '(ORB-SLAM3 is not deterministic; the issue asks for 3)')
@@ -524,7 +532,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             rate=args.rate, vo_params=args.vo_params, overwrite=args.overwrite,
             progress=not args.no_progress, vocabulary=args.vocabulary,
             frame_timeout_s=args.frame_timeout, runs=args.runs, baseline=args.baseline,
-            resume=args.resume)
+            resume=args.resume, loop_closing=args.loop_closing)
         result = run_sweep(options)
     except VslamWeatherError as err:
         print_error(PROG, err)

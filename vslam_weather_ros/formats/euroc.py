@@ -51,7 +51,7 @@ def sensor_yaml(rig: StereoRig, camera: str, rate_hz: float) -> str:
     return '# General sensor definitions.\n' + yaml.safe_dump(data, sort_keys=False)
 
 
-def orbslam3_settings(rig: StereoRig, rate_hz: float) -> str:
+def orbslam3_settings(rig: StereoRig, rate_hz: float, *, loop_closing: bool = True) -> str:
     """ORB-SLAM3 stereo settings (``File.version: "1.0"``) for the rectified pair.
 
     ``PinHole`` with both cameras and ``Stereo.T_c1_c2`` (the right camera in the left camera's
@@ -59,6 +59,8 @@ def orbslam3_settings(rig: StereoRig, rate_hz: float) -> str:
     skip the (identity) rectification maps, but stock ORB-SLAM3 1.0 crashes printing the
     settings of a ``Rectified`` stereo pair (UZ-SLAMLab/ORB_SLAM3 issues #507, #677, PR #876).
     ``Stereo.ThDepth`` is in baselines (40 x 0.52 m ~ 21 m close/far threshold).
+    ``loop_closing=False`` writes ``loopClosing: 0`` (ORB-SLAM3 1.0 then runs no loop or map
+    merge detection: tracking and local mapping only).
     """
     cams = ''.join(
         f'Camera{i}.fx: {rig.fx:.1f}\nCamera{i}.fy: {rig.fy:.1f}\n'
@@ -83,7 +85,8 @@ def orbslam3_settings(rig: StereoRig, rate_hz: float) -> str:
         'Viewer.KeyFrameSize: 0.05\nViewer.KeyFrameLineWidth: 1.0\nViewer.GraphLineWidth: 0.9\n'
         'Viewer.PointSize: 2.0\nViewer.CameraSize: 0.08\nViewer.CameraLineWidth: 3.0\n'
         'Viewer.ViewpointX: 0.0\nViewer.ViewpointY: -0.7\nViewer.ViewpointZ: -1.8\n'
-        'Viewer.ViewpointF: 500.0\n')
+        'Viewer.ViewpointF: 500.0\n'
+        + ('' if loop_closing else '\nloopClosing: 0\n'))
 
 
 class EurocWriter:

@@ -62,6 +62,7 @@ class Orbslam3NodeConfig:
     queue_size: int = 90
     frame_timeout_s: float = 60.0
     log_path: str = ''
+    loop_closing: bool = True
 
     def __post_init__(self) -> None:
         if min(self.max_pending, self.depth, self.queue_size) < 1:
@@ -86,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep ORB-SLAM3's own output in FILE")
     p.add_argument('--frame-timeout', dest='frame_timeout_s', type=float, metavar='S',
                    help='a frame unanswered this long is a hang (default 60)')
+    p.add_argument('--no-loop-closing', dest='loop_closing', action='store_false',
+                   help="switch ORB-SLAM3's loop closing off (loopClosing: 0)")
     off = p.add_argument_group('offline mode', 'run a native sequence without DDS')
     src = off.add_mutually_exclusive_group()
     src.add_argument('--path', metavar='DIR', help='native sequence folder')
@@ -181,7 +184,8 @@ def run_offline(args: argparse.Namespace) -> int:
         vocab = _vocabulary(args, lambda m: print(f'{PROG}: {m}', file=sys.stderr, flush=True))
         run, rig = run_sequence(path, vocab, max_frames=args.max_frames,
                                 log_path=args.log_path or None,
-                                frame_timeout_s=args.frame_timeout_s or 60.0)
+                                frame_timeout_s=args.frame_timeout_s or 60.0,
+                                loop_closing=args.loop_closing)
         traj = run.trajectory(rig)
         if args.tum_path and traj is not None:
             write_tum(args.tum_path, traj)
@@ -308,7 +312,8 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
             rig = self._rig
             self._proc = Orbslam3Process(self.vocabulary, rig, 30.0, wait=False,
                                          log_path=self.config.log_path or None,
-                                         frame_timeout_s=self.config.frame_timeout_s)
+                                         frame_timeout_s=self.config.frame_timeout_s,
+                                         loop_closing=self.config.loop_closing)
             try:
                 self._proc.wait_ready()
             except ChildFailure as failure:

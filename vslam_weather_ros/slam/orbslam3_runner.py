@@ -106,11 +106,15 @@ class Orbslam3Process:
         frame_timeout_s: longest wait for one frame's answer before it counts as a hang.
         wait: wait for ORB-SLAM3 to be ready here; ``False``: the caller calls
             :meth:`wait_ready` (another thread may :meth:`kill` the child meanwhile).
+        loop_closing: ``False`` switches ORB-SLAM3's loop closing thread off (``loopClosing:
+            0``): the upstream abort ``SO3::exp failed! omega: -nan`` came from it (urban_rain_100,
+            900 frames: 3 of 3 runs aborted at frames 356-460 with it, 3 of 3 finished without).
     """
 
     def __init__(self, vocabulary: Path | str, rig: StereoRig, rate_hz: float, *,
                  log_path: Path | str | None = None, start_timeout_s: float = 300.0,
-                 frame_timeout_s: float = 60.0, wait: bool = True) -> None:
+                 frame_timeout_s: float = 60.0, wait: bool = True,
+                 loop_closing: bool = True) -> None:
         from multiprocessing.connection import Connection
 
         from vslam_weather_ros.formats.euroc import orbslam3_settings
@@ -123,7 +127,7 @@ class Orbslam3Process:
         self._tmp = tempfile.TemporaryDirectory(prefix='orbslam3_')
         work = Path(self._tmp.name)
         self.settings_path = work / 'orbslam3_stereo.yaml'
-        self.settings_path.write_text(orbslam3_settings(rig, rate_hz))
+        self.settings_path.write_text(orbslam3_settings(rig, rate_hz, loop_closing=loop_closing))
         self.log_path = Path(log_path) if log_path else work / 'orbslam3.log'
         self.log_path.write_text('')
         ours, theirs = socket.socketpair()
@@ -376,7 +380,8 @@ Observer = Callable[[Orbslam3Process, FrameReply], None]
 
 def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | None = None,
                  log_path: Path | str | None = None, frame_timeout_s: float = 60.0,
-                 observer: Observer | None = None) -> tuple[Orbslam3Run, StereoRig]:
+                 observer: Observer | None = None,
+                 loop_closing: bool = True) -> tuple[Orbslam3Run, StereoRig]:
     """ORB-SLAM3 over a native sequence folder; its crashes and hangs are in the result.
 
     Raises:
@@ -395,7 +400,7 @@ def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | 
     with pipe_errors_not_fatal():  # a dead child: EPIPE, not our silent death
         try:
             proc = Orbslam3Process(vocabulary, seq.rig, rate_hz, log_path=log,
-                                   frame_timeout_s=frame_timeout_s)
+                                   frame_timeout_s=frame_timeout_s, loop_closing=loop_closing)
             log = proc.log_path
             for i in range(count):
                 left, right = seq.read_images(i)

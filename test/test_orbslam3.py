@@ -275,6 +275,25 @@ def test_a_crash_in_the_child_is_a_tracking_failure(small_vocabulary: Path,
     assert traj is not None and 8 <= len(traj) <= 11
 
 
+def test_a_crash_is_told_by_the_line_that_says_why(tmp_path: Path) -> None:
+    """The table's crash cell had held three lines of log: a tracking message, the signature."""
+    from vslam_weather_ros.slam.orbslam3_runner import _failure_line
+
+    log = tmp_path / 'orbslam3.log'
+    log.write_text(
+        'New Map created with 530 points\n'
+        "Sophus ensure failed in function 'static Sophus::SO3<Scalar_> Sophus::SO3<Scalar_, "
+        "Options>::expAndTheta(const Tangent&, Scalar*) [with Scalar_ = float]', file "
+        "'/project/orbslam3/Thirdparty/Sophus/sophus/so3.hpp', line 614.\n"
+        'SO3::exp failed! omega: -nan -nan -nan, real: -nan, img: -nan\n\n')
+    assert _failure_line(log) == 'SO3::exp failed! omega: -nan -nan -nan, real: -nan, img: -nan'
+    log.write_text('Frame 1\nNew Map created with 530 points\n')
+    assert _failure_line(log) == 'New Map created with 530 points'  # nothing says why: the last
+    log.write_text('x' * 500 + ' failed\n')
+    assert len(_failure_line(log)) == 160 and _failure_line(log).endswith('...')
+    assert _failure_line(tmp_path / 'missing.log') == ''
+
+
 @needs_orbslam3
 def test_a_crash_while_we_write_a_frame_is_reported_not_our_silent_death(
         small_vocabulary: Path, sequence: Path, tmp_path: Path,

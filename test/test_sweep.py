@@ -18,6 +18,7 @@ import pytest
 
 from vslam_weather_ros.cli import sweep
 from vslam_weather_ros.evaluation.table import markdown_table, PAPER_TABLE3, SweepRow
+from vslam_weather_ros.sim.code_digest import world_code_digest
 
 pytestmark = pytest.mark.slow
 
@@ -171,11 +172,31 @@ def test_bad_arguments(tmp_path: Path) -> None:
     assert not (tmp_path / 'd').exists()
 
 
-def test_loop_closing_off_is_part_of_the_row_settings_only_when_off(tmp_path: Path) -> None:
-    """Rows of sweeps made before the switch existed (loop closing on) stay resumable."""
+def test_row_settings_hold_loop_closing_and_the_world_code(tmp_path: Path) -> None:
+    """A resumed row must come from the same simulator code: the default vocabulary and
+    every sequence generated on the way follow it (2026-12-18: rows from before and after the
+    road-snow change would have been joined)."""
     base = dict(specs=(), out=str(tmp_path), slam='orbslam3')
-    assert 'loop_closing' not in sweep.SweepOptions(**base).row_settings
+    settings = sweep.SweepOptions(**base).row_settings
+    assert settings['loop_closing'] is True and settings['world_code'] == world_code_digest()
     assert sweep.SweepOptions(**base, loop_closing=False).row_settings['loop_closing'] is False
+
+
+def test_a_sequence_from_other_simulator_code_is_reported_not_silent(
+        builtin_sweep: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = tmp_path / 'data'
+    shutil.copytree(builtin_sweep['data'] / 'urban_default', data / 'urban_default')
+    meta = data / 'urban_default' / 'sequence.yaml'
+    text = meta.read_text()
+    assert f'world_code: {world_code_digest()}' in text  # generate stamps what rendered it
+    meta.write_text(text.replace(world_code_digest(), '0123456789abcdef'))
+    assert sweep.main(['--seqs', 'urban_default', '--data-root', str(data), '--out',
+                       str(tmp_path / 'report'), *SMALL]) == 0
+    err = capsys.readouterr().err
+    assert 'rendered by other simulator code (world code 0123456789abcdef, this install ' \
+        f'{world_code_digest()})' in err, err
+    (row,) = list(csv.DictReader((tmp_path / 'report' / 'sweep.csv').open()))
+    assert row['note'].startswith('rendered by other simulator code'), row
 
 
 def test_the_median_run_ranks_crashed_runs_after_finished_ones() -> None:

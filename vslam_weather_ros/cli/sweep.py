@@ -44,6 +44,7 @@ from vslam_weather_ros.evaluation.row_store import load_row, save_row
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
 from vslam_weather_ros.evaluation.trajectory import (
     read_bag, read_native_ground_truth, Trajectory, write_tum)
+from vslam_weather_ros.sim.code_digest import world_code_digest
 
 PROG = 'sweep'
 REPORT_FILES = ('sweep.md', 'sweep.csv', 'sweep.png', 'sweep.json')
@@ -78,14 +79,15 @@ class SweepOptions:
 
     @property
     def row_settings(self) -> dict:
-        """What makes two rows comparable (``--resume`` reuses a row only under these)."""
-        settings = {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
-                    'width': self.width, 'height': self.height, 'seed': self.seed,
-                    'vocabulary': self.vocabulary, 'vo_params': self.vo_params,
-                    'rate': self.rate}
-        if not self.loop_closing:  # only then: rows of earlier sweeps stay resumable
-            settings['loop_closing'] = False
-        return settings
+        """What makes two rows comparable (``--resume`` reuses a row only under these).
+
+        ``world_code``: rows rendered or scored by other simulator code (another default
+        vocabulary too) are rerun, so a resumed sweep never mixes two worlds.
+        """
+        return {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
+                'width': self.width, 'height': self.height, 'seed': self.seed,
+                'vocabulary': self.vocabulary, 'vo_params': self.vo_params, 'rate': self.rate,
+                'loop_closing': self.loop_closing, 'world_code': world_code_digest()}
 
 
 # --------------------------------------------------------------------------- sequences
@@ -113,19 +115,25 @@ def ensure_sequence(spec: SequenceSpec, options: SweepOptions) -> Path:
 def reuse_notes(path: Path, frames: int, options: SweepOptions) -> list[str]:
     """How a sequence found on disk differs from what this sweep would generate.
 
-    Existing sequences are reused, never regenerated (never overwritten), so a shorter one or
-    one at another resolution (which changes VO accuracy several-fold) would otherwise make
-    rows silently incomparable.  Each difference is a warning on stderr and a row note.
+    Existing sequences are reused, never regenerated (never overwritten), so a shorter one,
+    one at another resolution (which changes VO accuracy several-fold) or one rendered by
+    other simulator code would otherwise make rows silently incomparable.  Each difference is
+    a warning on stderr and a row note.
     """
     from vslam_weather_ros.formats.native import open_sequence
 
     notes = []
     if options.max_frames is not None and frames < options.max_frames:
         notes.append(f'only {frames} of {options.max_frames} frames present')
-    rig = open_sequence(path).rig
+    seq = open_sequence(path)
+    rig = seq.rig
     if (rig.width, rig.height) != (options.width, options.height):
         notes.append(f'images {rig.width}x{rig.height}, not the {options.width}x'
                      f'{options.height} asked for')
+    rendered_by = seq.meta.world_code if seq.meta is not None else ''
+    if rendered_by and rendered_by != world_code_digest():
+        notes.append(f'rendered by other simulator code (world code {rendered_by}, this '
+                     f'install {world_code_digest()})')
     for note in notes:
         print(f'{PROG}: warning: {path}: {note}; scoring it as it is (remove it to '
               f'regenerate)', file=sys.stderr, flush=True)

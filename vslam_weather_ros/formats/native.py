@@ -73,6 +73,8 @@ class SequenceMeta:
     rate_hz: float = 30.0
     epoch_ns: int = 0
     software_version: str = __version__
+    #: digest of the simulator code that rendered it (``sim.code_digest``); '' = not recorded
+    world_code: str = ''
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_yaml_dict(self, *, frame_count: int, has_depth: bool) -> dict[str, Any]:
@@ -89,7 +91,8 @@ class SequenceMeta:
             'frame_count': frame_count,
             'depth': {'present': has_depth, 'encoding': 'uint16 png, millimetres, 0 = sky, '
                       '65535 = >= 65.535 m'} if has_depth else {'present': False},
-            'software': {'name': 'vslam_weather_ros', 'version': self.software_version},
+            'software': {'name': 'vslam_weather_ros', 'version': self.software_version,
+                         **({'world_code': self.world_code} if self.world_code else {})},
             **({'extra': self.extra} if self.extra else {}),
         }
 
@@ -105,6 +108,7 @@ class SequenceMeta:
                 rate_hz=float(data.get('rate_hz', 30.0)),
                 epoch_ns=int(data.get('epoch_ns', 0)),
                 software_version=str((data.get('software') or {}).get('version', '')),
+                world_code=str((data.get('software') or {}).get('world_code', '')),
                 extra=dict(data.get('extra') or {}),
             )
         except (TypeError, ValueError, AttributeError) as err:

@@ -24,6 +24,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
+import re
 import signal
 import socket
 import subprocess
@@ -85,13 +86,25 @@ def _signal_name(code: int) -> str:
         return f'signal {-code}'
 
 
-def _log_tail(path: Path, lines: int = 3) -> str:
+_FAILURE_WORDS = re.compile(r'fail|error|what\(\)|terminate|segmentation|abort|assert', re.I)
+
+
+def _failure_line(path: Path, max_chars: int = 160) -> str:
+    """The one line of ORB-SLAM3's output that says why it died, for a table cell.
+
+    Its last lines are often two of one message (Sophus: the function signature, then
+    ``SO3::exp failed! omega: -nan ...``) and the tracking chatter before them; the last line
+    that reads like a failure says it, else the last line. The whole output stays in the run's
+    ``orbslam3.log``.
+    """
     try:
-        text = path.read_text(errors='replace').strip().splitlines()
+        text = path.read_text(errors='replace').splitlines()
     except OSError:
         return ''
-    interesting = [ln.strip() for ln in text if ln.strip()]
-    return ' | '.join(interesting[-lines:])
+    lines = [ln.strip() for ln in text if ln.strip()]
+    failures = [ln for ln in lines if _FAILURE_WORDS.search(ln)]
+    reason = (failures or lines or [''])[-1]
+    return reason if len(reason) <= max_chars else reason[:max_chars - 3] + '...'
 
 
 class Orbslam3Process:
@@ -169,14 +182,14 @@ class Orbslam3Process:
             self.proc.kill()
             self.proc.wait()
             return ChildFailure('hang', frame, f'no answer in {waited_s:g} s (killed); log: '
-                                f'{_log_tail(self.log_path)}')
+                                f'{_failure_line(self.log_path)}')
         try:
             code = self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             code = self.proc.wait()
         kind = f'crash ({_signal_name(code)})' if code < 0 else f'exit (code {code})'
-        return ChildFailure(kind, frame, _log_tail(self.log_path))
+        return ChildFailure(kind, frame, _failure_line(self.log_path))
 
     def _expect(self, kind: str, timeout_s: float, frame: int | None) -> tuple:
         try:

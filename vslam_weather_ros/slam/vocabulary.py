@@ -34,12 +34,11 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from vslam_weather_ros.errors import ParameterError
+from vslam_weather_ros.sim.code_digest import world_code_digest
 
 #: Bumped whenever training or the file layout changes (part of the cache key).
 TRAINING_VERSION = 1
 DESCRIPTOR_BYTES = 32
-#: The simulator's sources: the cache key follows them, so new worlds or textures retrain.
-_WORLD_SOURCES = 'sim'
 
 
 @dataclass(frozen=True)
@@ -86,18 +85,9 @@ class VocabularyParams:
     def cache_name(self) -> str:
         """File name under the cache folder: readable parameters + a digest of everything."""
         blob = json.dumps({**asdict(self), 'training_version': TRAINING_VERSION,
-                           'world_code': _world_code_digest()}, sort_keys=True)
+                           'world_code': world_code_digest()}, sort_keys=True)
         digest = hashlib.sha256(blob.encode()).hexdigest()[:12]
         return f'orbvoc_k{self.k}_L{self.levels}_seed{self.world_seed}_{digest}.txt'
-
-
-def _world_code_digest() -> str:
-    root = Path(__file__).resolve().parent.parent
-    sha = hashlib.sha256()
-    for path in sorted((root / _WORLD_SOURCES).rglob('*.py')):
-        sha.update(str(path.relative_to(root)).encode())
-        sha.update(path.read_bytes())
-    return sha.hexdigest()[:16]
 
 
 def cache_dir() -> Path:

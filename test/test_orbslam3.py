@@ -346,9 +346,12 @@ def _sweep_orbslam3(vocabulary: Path, sequence: Path, tmp_path: Path, env: dict[
 def test_sweep_reports_a_hang_as_a_row(small_vocabulary: Path, sequence: Path,
                                        tmp_path: Path, ros_env: dict[str, str]) -> None:
     out, row = _sweep_orbslam3(small_vocabulary, sequence, tmp_path, ros_env,
-                               '--max-frames', '20', '--frame-timeout', '0.001')
+                               '--max-frames', '20', '--frame-timeout', '0.001',
+                               '--no-loop-closing')
     assert row['status'] == 'lost' and 'hang at frame 0' in row['crash'], row
-    assert 'hang at frame 0' in (out / 'sweep.md').read_text()
+    md = (out / 'sweep.md').read_text()
+    assert 'hang at frame 0' in md
+    assert 'ORB-SLAM3 stereo, loop closing off, first 20 frames' in md  # a table says how
 
 
 @needs_orbslam3

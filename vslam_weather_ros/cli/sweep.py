@@ -453,7 +453,8 @@ def run_sweep(options: SweepOptions) -> SweepResult:
                        f'{r.path_m:.1f} m)')
     slam_name = {'builtin': 'baseline stereo VO', 'orbslam3': 'ORB-SLAM3 stereo'}.get(
         options.slam, options.slam)
-    title = (f'Weather sweep, {slam_name}'
+    loops_off = options.slam == 'orbslam3' and not options.loop_closing
+    title = (f'Weather sweep, {slam_name}' + (', loop closing off' if loops_off else '')
              + (f', first {options.max_frames} frames' if options.max_frames else ''))
     files = {
         'markdown': out / 'sweep.md', 'csv': out / 'sweep.csv', 'chart': out / 'sweep.png',
@@ -462,6 +463,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
     write_csv(files['csv'], rows)
     bar_chart(files['chart'], rows, title=title)
     summary = {'title': title, 'slam': options.slam, 'max_frames': options.max_frames,
+               'loop_closing': not loops_off,
                'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
                          'paper_metric_m': r.paper_metric_m, 'coverage': r.coverage,
                          'path_m': r.path_m, 'slam_lost_frames': r.slam_lost_frames,

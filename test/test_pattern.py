@@ -68,6 +68,14 @@ def test_script_joins_sweeps_that_split_the_catalog(tmp_path: Path) -> None:
     twice = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'a'),
                             str(tmp_path / 'a')], capture_output=True, text=True, timeout=60)
     assert twice.returncode == 1 and 'urban_default is also in' in twice.stderr, twice.stderr
+    (tmp_path / 'b' / 'sweep.json').write_text(json.dumps({'rows': rows[5:],
+                                                           'loop_closing': False}))
+    (tmp_path / 'a' / 'sweep.json').write_text(json.dumps({'rows': rows[:5], 'title': 'A',
+                                                           'loop_closing': True}))
+    mixed = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'a'), str(tmp_path / 'b')],
+                           capture_output=True, text=True, timeout=60)
+    assert mixed.returncode == 1 and 'with loop closing off' in mixed.stderr, mixed.stderr
+    assert f'# {tmp_path / "a" / "sweep.json"}: A' in mixed.stdout  # what was read is named
 
 
 def test_a_median_row_whose_other_runs_crashed_is_still_tracked() -> None:

@@ -369,6 +369,29 @@ def test_sweep_scores_the_median_of_runs(small_vocabulary: Path, sequence: Path,
     assert '| baseline VO (m) |' in (out / 'sweep.md').read_text()
 
 
+@needs_orbslam3
+def test_resume_with_baseline_adds_the_vo_column_without_rerunning_orbslam3(
+        small_vocabulary: Path, sequence: Path, tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """Rows kept from a sweep without ``--baseline`` had an empty VO column (2026-12-18)."""
+    out, row = _sweep_orbslam3(small_vocabulary, sequence, tmp_path, ros_env, '--max-frames',
+                               '20')
+    assert row['baseline_vo_m'] is None
+    stats = out / 'urban_default' / 'orbslam3.json'
+    kept = stats.stat().st_mtime_ns
+    res = subprocess.run([str(installed_executable('sweep')), '--seqs', 'urban_default',
+                          '--slam', 'orbslam3', '--vocabulary', str(small_vocabulary),
+                          '--data-root', str(tmp_path / 'data'), '--out', str(out),
+                          '--no-progress', '--width', str(SIZE[0]), '--height', str(SIZE[1]),
+                          '--max-frames', '20', '--resume', '--baseline'],
+                         capture_output=True, text=True, env=ros_env, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    (again,) = json.loads((out / 'sweep.json').read_text())['rows']
+    assert stats.stat().st_mtime_ns == kept  # ORB-SLAM3 was not run again
+    assert again['paper_metric_m'] == row['paper_metric_m'] and 0 < again['baseline_vo_m'] < 0.5
+    saved = json.loads((out / 'urban_default' / 'row.json').read_text())['row']
+    assert saved['baseline_vo_m'] == again['baseline_vo_m']  # the next resume keeps it
+
+
 # --------------------------------------------------------------------------- the node
 
 def test_config_yaml_mirrors_the_node_defaults() -> None:

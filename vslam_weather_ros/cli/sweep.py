@@ -112,6 +112,20 @@ def ensure_sequence(spec: SequenceSpec, options: SweepOptions) -> Path:
     return generate_sequence(spec, root, gen, progress=options.progress).path
 
 
+def _add_baseline(row: SweepRow, spec: SequenceSpec, seq_dir: Path,
+                  options: SweepOptions) -> SweepRow:
+    """A kept row from a sweep without ``--baseline`` gets the VO column, not a SLAM rerun.
+
+    The baseline VO is deterministic and takes seconds, where three ORB-SLAM3 runs take
+    minutes; the row is saved again with it.
+    """
+    path = ensure_sequence(spec, options)
+    row = replace(row, baseline_vo_m=baseline_error(path, ground_truth(path, options.max_frames),
+                                                    options))
+    save_row(seq_dir, row, options.row_settings)
+    return row
+
+
 def reuse_notes(path: Path, frames: int, options: SweepOptions) -> list[str]:
     """How a sequence found on disk differs from what this sweep would generate.
 
@@ -420,6 +434,8 @@ def run_sweep(options: SweepOptions) -> SweepResult:
         bar.set_postfix_str(spec.id)
         done = load_row(out / spec.id, options.row_settings) if options.resume else None
         if done is not None:
+            if options.baseline and options.slam != 'builtin' and done.baseline_vo_m is None:
+                done = _add_baseline(done, spec, out / spec.id, options)
             rows.append(done)
             continue
         path = ensure_sequence(spec, options)

@@ -91,3 +91,24 @@ def test_installed_tf2_msgs_matches_jazzy_on_the_wire() -> None:
     assert (got.header.frame_id, got.child_frame_id) == ('base_link', 'left_camera_optical_frame')
     assert (got.header.stamp.sec, got.header.stamp.nanosec) == (17, 5)
     assert got.transform.translation.y == 0.26 and got.transform.rotation.w == 1.0
+
+
+def test_tf2_msgs_loads_under_the_bootstrap_guard_of_another_venv(tmp_path: Path) -> None:
+    """`ros2 launch` from the tools venv hands its guard and library path to our executables.
+
+    The wheels' bootstrap skips its re-exec when ``_ROS_WHEELS_BOOTSTRAP_COMPLETE`` is set, so
+    the sim node started by a real ``ros2 launch`` died on ``libtf2_msgs__rosidl_generator_py.so:
+    cannot open shared object file`` (2026-12-18); ``scripts/setup``'s guard .pth fixes it.
+    """
+    import os
+    import subprocess
+    import sys
+
+    if not (Path(sys.prefix) / 'lib' / 'libtf2_msgs__rosidl_generator_py.so').is_file():
+        pytest.skip('tf2_msgs is not generated into this venv (a Jazzy install provides it)')
+    env = dict(os.environ, _ROS_WHEELS_BOOTSTRAP_COMPLETE='1', LD_LIBRARY_PATH=str(tmp_path))
+    code = ('from tf2_msgs.msg import TFMessage; type(TFMessage).__import_type_support__(); '
+            'print(type(TFMessage)._TYPE_SUPPORT is not None)')
+    res = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0 and res.stdout.strip() == 'True', res.stderr[-1500:]

@@ -144,10 +144,10 @@ def reuse_notes(path: Path, frames: int, options: SweepOptions) -> list[str]:
     if (rig.width, rig.height) != (options.width, options.height):
         notes.append(f'images {rig.width}x{rig.height}, not the {options.width}x'
                      f'{options.height} asked for')
-    rendered_by = seq.meta.world_code if seq.meta is not None else ''
-    if rendered_by and rendered_by != world_code_digest():
+    rendered_by, ours = (seq.meta.world_code if seq.meta else ''), world_code_digest()
+    if rendered_by and rendered_by != ours:
         notes.append(f'rendered by other simulator code (world code {rendered_by}, this '
-                     f'install {world_code_digest()})')
+                     f'install {ours})')
     for note in notes:
         print(f'{PROG}: warning: {path}: {note}; scoring it as it is (remove it to '
               f'regenerate)', file=sys.stderr, flush=True)

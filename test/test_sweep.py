@@ -101,6 +101,27 @@ def test_resume_keeps_finished_sequences_and_reruns_under_other_settings(
         'max_frames'] == 20
 
 
+def test_discard_generated_removes_only_what_the_sweep_generated(
+        builtin_sweep: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The disk a whole-catalog sweep needs is one sequence, never the user's data."""
+    data, out = tmp_path / 'data', tmp_path / 'out'
+    shutil.copytree(builtin_sweep['data'] / 'urban_default', data / 'urban_default')
+    assert sweep.main(['--seqs', 'urban_default,terrain_default', '--data-root', str(data),
+                       '--out', str(out), '--discard-generated', *SMALL]) == 0
+    assert (data / 'urban_default' / 'airsim_rec.txt').is_file()  # was there: kept
+    assert not (data / 'terrain_default').exists()  # generated here: gone once scored
+    assert f'removed {data / "terrain_default"}' in capsys.readouterr().err
+    rows = {r['sequence_id']: r for r in csv.DictReader((out / 'sweep.csv').open())}
+    full = {r['sequence_id']: r for r in csv.DictReader(
+        (builtin_sweep['out'] / 'sweep.csv').open())}
+    assert rows['terrain_default'] == full['terrain_default']
+    assert (out / 'terrain_default' / 'estimate.txt').is_file()
+    # A resumed sweep reads the kept row: it needs no sequence and regenerates none.
+    assert sweep.main(['--seqs', 'terrain_default', '--data-root', str(data), '--out',
+                       str(out), '--resume', '--discard-generated', *SMALL]) == 0
+    assert not (data / 'terrain_default').exists()
+
+
 def test_shorter_existing_sequence_is_reported_not_silent(
         builtin_sweep: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A reused 30-frame 320x240 sequence for --max-frames 40 at 800x600 says so."""

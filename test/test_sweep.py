@@ -8,6 +8,7 @@ inputs.  Sequences are tiny (30 frames at 320x240) to keep this under a minute o
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 import json
 from pathlib import Path
 import shutil
@@ -184,6 +185,7 @@ def test_bad_arguments(tmp_path: Path) -> None:
     cases = [(['--seqs', 'urban_fog_30'], 1, "'urban_fog_30' is not in the catalog"),
              (['--seqs', 'urban_default', '--max-frames', '2'], 2, '--max-frames'),
              (['--seqs', 'urban_default', '--slam', ''], 2, '--slam'),
+             (['--seqs', 'urban_default', '--retries', '-1'], 2, '--retries -1'),
              ([], 2, '--seqs')]
     for args, code, message in cases:
         res = subprocess.run([exe, *args, '--out', str(tmp_path / 'r'), '--data-root',
@@ -233,3 +235,59 @@ def test_the_median_run_ranks_crashed_runs_after_finished_ones() -> None:
     # frames 681 and 222 beside one finished run; the 222-frame run was the row).
     assert sweep.median_run([0.29, 0.06, 0.43], [True, True, False], [681, 222, 900]) == 0
     assert sweep.median_run([0.29, 0.06, 0.43], [True, True, False]) == 1  # no counts: metric
+
+
+def test_retries_replace_crashed_runs_and_the_median_is_over_finished_ones() -> None:
+    """urban_default, whole route, 2026-12-20: two of three runs hit the upstream SO3::exp
+    abort, and the median of one finished and two partial runs was a partial row."""
+    assert sweep.median_of_attempts([0.70, 0.43, 0.52, 0.61, 0.55],
+                                    [True, True, False, False, False], [2301, 1446, 2802,
+                                                                        2802, 2802], 3) == 4
+    # Too few finished: the median over every attempt, crashes ranked after finished runs.
+    assert sweep.median_of_attempts([0.70, 0.43, 0.52, 0.2], [True, True, False, True],
+                                    [2301, 1446, 2802, 100], 3) == 0
+    assert sweep.median_of_attempts([0.5, 0.1, 0.3], [False] * 3, [9] * 3, 3) == 2
+
+
+def test_retries_start_runs_only_while_too_few_have_finished(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The loop around the child runs; the child itself is tested with ORB-SLAM3 in
+    test_orbslam3.py (a real SIGSEGV is a crash row)."""
+    results = iter([({'crash': 'crash (SIGABRT) at frame 5', 'tracked': 5}),
+                    ({'crash': '', 'tracked': 9}), ({'crash': '', 'tracked': 9}),
+                    ({'crash': 'crash (SIGSEGV) at frame 2', 'tracked': 2}),
+                    ({'crash': '', 'tracked': 9})])
+    started = []
+
+    def one_run(path, work_dir, vocabulary, options):  # noqa: ANN001, ANN202
+        started.append(work_dir.name)
+        return None, next(results)
+
+    monkeypatch.setattr(sweep, 'run_orbslam3', one_run)
+    options = sweep.SweepOptions(specs=(), out=tmp_path, slam='orbslam3', runs=3, retries=5)
+    _, stats = sweep.run_orbslam3_median(tmp_path, tmp_path, tmp_path, options, None)
+    assert started == ['run0', 'run1', 'run2', 'run3', 'run4']  # stopped at 3 finished
+    assert stats['crashes'] == 2 and stats['runs_wanted'] == 3 and stats['median_run'] in (1, 2, 4)
+    note, fields = sweep._orbslam3_row_fields(dict(stats, lost=0))
+    assert 'median of 3 runs (lost / lost / lost / lost / lost m' in note, note
+    assert '2 crashed, 2 retried' in note and fields['crash'] == '2 of 5 runs crashed'
+
+    started.clear()
+    results = iter([{'crash': 'crash (SIGABRT) at frame 5', 'tracked': 5}] * 2)
+    options = replace(options, runs=1, retries=1)
+    _, stats = sweep.run_orbslam3_median(tmp_path, tmp_path, tmp_path, options, None)
+    assert started == ['run0', 'run1'] and stats['crashes'] == 2  # runs + retries at most
+
+
+def test_resume_with_retries_reruns_only_rows_where_a_run_crashed(tmp_path: Path) -> None:
+    from vslam_weather_ros.evaluation.row_store import save_row
+
+    plain = sweep.SweepOptions(specs=(), out=tmp_path, slam='orbslam3', runs=3)
+    fine, crashed = tmp_path / 'urban_default', tmp_path / 'urban_snow'
+    for folder, crash in ((fine, ''), (crashed, '2 of 3 runs crashed')):
+        folder.mkdir()
+        save_row(folder, SweepRow(folder.name, 0.5, frames=9, crash=crash), plain.row_settings)
+    retrying = replace(plain, retries=3)
+    assert sweep.kept_row(fine, retrying) == sweep.kept_row(fine, plain) is not None
+    assert sweep.kept_row(crashed, plain) is not None and sweep.kept_row(crashed, retrying) is None
+    assert sweep.kept_row(fine, replace(retrying, runs=5)) is None  # other settings still rerun

@@ -78,6 +78,7 @@ class SweepOptions:
     baseline: bool = False
     resume: bool = False
     discard_generated: bool = False
+    retries: int = 0
 
     @property
     def row_settings(self) -> dict:
@@ -89,7 +90,8 @@ class SweepOptions:
         return {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
                 'width': self.width, 'height': self.height, 'seed': self.seed,
                 'vocabulary': self.vocabulary, 'vo_params': self.vo_params, 'rate': self.rate,
-                'loop_closing': self.loop_closing, 'world_code': world_code_digest()}
+                'loop_closing': self.loop_closing, 'retries': self.retries,
+                'world_code': world_code_digest()}
 
 
 # --------------------------------------------------------------------------- sequences
@@ -240,14 +242,18 @@ def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: Sw
     """``options.runs`` ORB-SLAM3 runs (it is not deterministic: threads); the median one.
 
     Each run has its own folder ``run<k>/`` when there are several; the row is the median run
-    (:func:`median_run`), its stats gain ``runs`` (every run's metric, None = lost) and
-    ``crashes`` (how many runs died).
+    (:func:`median_of_attempts`), its stats gain ``runs`` (every run's metric, None = lost),
+    ``crashes`` (how many runs died) and ``median_run``.  ``--retries N`` starts up to N more
+    runs while fewer than ``runs`` have finished: on whole routes with loop closing on the
+    upstream ``SO3::exp`` abort killed two of three urban_default runs (2026-12-20), and the
+    median of one finished and two partial runs is a partial row.
     """
-    if options.runs == 1:
+    if options.runs == 1 and options.retries == 0:
         return run_orbslam3(path, seq_dir, vocabulary, options)
     outcomes = []
-    for k in range(options.runs):
-        work = seq_dir / f'run{k}'
+    finished = 0
+    while finished < options.runs and len(outcomes) < options.runs + options.retries:
+        work = seq_dir / f'run{len(outcomes)}'
         work.mkdir(parents=True, exist_ok=True)
         est, stats = run_orbslam3(path, work, vocabulary, options)
         try:
@@ -255,13 +261,31 @@ def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: Sw
         except EvaluationError:
             metric = None
         outcomes.append((metric, est, stats))
+        finished += not stats.get('crash')
 
     metrics = [o[0] for o in outcomes]
     crashed = [bool(o[2].get('crash')) for o in outcomes]
-    median = median_run(metrics, crashed, [int(o[2].get('tracked') or 0) for o in outcomes])
+    median = median_of_attempts(metrics, crashed, [int(o[2].get('tracked') or 0)
+                                                   for o in outcomes], options.runs)
     metric, est, stats = outcomes[median]
-    stats = dict(stats, runs=metrics, crashes=sum(crashed), median_run=median)
+    stats = dict(stats, runs=metrics, crashes=sum(crashed), median_run=median,
+                 runs_wanted=options.runs)
     return est, stats
+
+
+def median_of_attempts(metrics: Sequence[float | None], crashed: Sequence[bool],
+                       tracked: Sequence[int], runs: int) -> int:
+    """Index of the row's run among all attempts (retries included).
+
+    When ``runs`` attempts finished the median is taken over those alone: a retry replaces
+    a crashed run, it does not add a vote.  Otherwise over every attempt by
+    :func:`median_run`, so the row says how often it crashed rather than hiding it.
+    """
+    finished = [i for i, died in enumerate(crashed) if not died]
+    pool = finished if len(finished) >= runs else list(range(len(metrics)))
+    pick = median_run([metrics[i] for i in pool], [crashed[i] for i in pool],
+                      [tracked[i] for i in pool])
+    return pool[pick]
 
 
 def median_run(metrics: Sequence[float | None], crashed: Sequence[bool],
@@ -297,8 +321,11 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
         parts.append(f'{stats["loops"]} loop/merge detections')
     if stats.get('runs'):
         runs = ' / '.join('lost' if m is None else f'{m:.2f}' for m in stats['runs'])
-        parts.append(f'median of {len(stats["runs"])} runs ({runs} m; row = run '
-                     f'{stats["median_run"]}), {stats["crashes"]} crashed')
+        wanted = stats.get('runs_wanted', len(stats['runs']))
+        retried = len(stats['runs']) - wanted
+        parts.append(f'median of {wanted} runs ({runs} m; row = run {stats["median_run"]}), '
+                     f'{stats["crashes"]} crashed'
+                     + (f', {retried} retried' if retried > 0 else ''))
     if stats.get('online_paper_metric_m') is not None:
         parts.append(f'online (as tracked) {stats["online_paper_metric_m"]:.2f} m')
     fields = {'slam_lost_frames': stats.get('untracked', 0), 'new_maps': stats.get('new_maps', 0),
@@ -424,6 +451,23 @@ def _row(spec: SequenceSpec, gt: Trajectory, est: Trajectory | None, seq_dir: Pa
                     note)
 
 
+def kept_row(seq_dir: Path, options: SweepOptions) -> SweepRow | None:
+    """The finished row ``--resume`` keeps, or None to run the sequence.
+
+    A row saved with fewer ``--retries`` whose runs all finished is what the retries would
+    have produced too (they start only after a crash), so it is kept: resuming a sweep with
+    ``--retries 3`` reruns only the rows where a run crashed.
+    """
+    done = load_row(seq_dir, options.row_settings)
+    for fewer in range(options.retries - 1, -1, -1):
+        if done is not None:
+            break
+        done = load_row(seq_dir, replace(options, retries=fewer).row_settings)
+        if done is not None and done.crash:
+            done = None
+    return done
+
+
 def run_sweep(options: SweepOptions) -> SweepResult:
     out = options.out
     existing = [out / name for name in REPORT_FILES if (out / name).exists()]
@@ -451,7 +495,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
     bar = tqdm(options.specs, desc='sweep', unit='seq', disable=not options.progress)
     for spec in bar:
         bar.set_postfix_str(spec.id)
-        done = load_row(out / spec.id, options.row_settings) if options.resume else None
+        done = kept_row(out / spec.id, options) if options.resume else None
         if done is not None:
             if options.baseline and options.slam != 'builtin' and done.baseline_vo_m is None:
                 done = _add_baseline(done, spec, out / spec.id, options)
@@ -533,6 +577,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--runs', type=int, default=1, metavar='N',
                    help='--slam orbslam3: runs per sequence, the row is the median one '
                    '(ORB-SLAM3 is not deterministic; the issue asks for 3)')
+    p.add_argument('--retries', type=int, default=0, metavar='N',
+                   help='--slam orbslam3: start up to N more runs while fewer than --runs '
+                   'have finished without a crash; the median is over the finished ones')
     p.add_argument('--baseline', action='store_true',
                    help='also run the baseline VO on each sequence and report its error '
                    "beside the SLAM's")
@@ -569,6 +616,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f'--max-frames {args.max_frames}: need at least 3 frames to score')
     if args.runs < 1:
         parser.error(f'--runs {args.runs}: must be >= 1')
+    if args.retries < 0:
+        parser.error(f'--retries {args.retries}: must be >= 0')
     if args.rate <= 0:
         parser.error(f'--rate {args.rate}: must be > 0 for a SLAM command')
     if args.slam.strip() == '':
@@ -582,7 +631,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=not args.no_progress, vocabulary=args.vocabulary,
             frame_timeout_s=args.frame_timeout, runs=args.runs, baseline=args.baseline,
             resume=args.resume, loop_closing=args.loop_closing,
-            discard_generated=args.discard_generated)
+            discard_generated=args.discard_generated, retries=args.retries)
         result = run_sweep(options)
     except VslamWeatherError as err:
         print_error(PROG, err)

@@ -18,6 +18,8 @@ from test.helpers import installed_executable
 import pytest
 
 from vslam_weather_ros.cli import sweep
+from vslam_weather_ros.evaluation.pattern import check_pattern
+from vslam_weather_ros.evaluation.row_store import load_row
 from vslam_weather_ros.evaluation.table import markdown_table, PAPER_TABLE3, SweepRow
 from vslam_weather_ros.sim.code_digest import world_code_digest
 
@@ -291,3 +293,22 @@ def test_resume_with_retries_reruns_only_rows_where_a_run_crashed(tmp_path: Path
     assert sweep.kept_row(fine, retrying) == sweep.kept_row(fine, plain) is not None
     assert sweep.kept_row(crashed, plain) is not None and sweep.kept_row(crashed, retrying) is None
     assert sweep.kept_row(fine, replace(retrying, runs=5)) is None  # other settings still rerun
+
+
+PUBLISHED_ROWS = Path(__file__).resolve().parents[1] / 'docs' / 'results'
+
+
+def test_published_rows_stay_resumable() -> None:
+    """The whole-route rows in docs/results are hours of ORB-SLAM3 runs, kept so that ``sweep
+    --resume`` on a copy finishes the table in pieces: a change of the row format that orphans
+    them must fail here, not at the next multi-hour sweep."""
+    published = {path: json.loads(path.read_text())
+                 for path in sorted(PUBLISHED_ROWS.glob('*/*/row.json'))}
+    assert published, f'no row.json under {PUBLISHED_ROWS}'
+    for path, payload in published.items():
+        row = load_row(path.parent, payload['settings'])
+        assert row is not None, f'{path}: not a row that sweep --resume would keep'
+        assert row.sequence_id == path.parent.name, path
+    loop_closing_on = [p['row'] for p in published.values() if p['settings']['loop_closing']]
+    verdicts = {c.name: c.verdict for c in check_pattern(loop_closing_on)}
+    assert verdicts['terrain far harder than urban'] in ('pass', 'fail'), verdicts

@@ -459,13 +459,13 @@ def kept_row(seq_dir: Path, options: SweepOptions) -> SweepRow | None:
     ``--retries 3`` reruns only the rows where a run crashed.
     """
     done = load_row(seq_dir, options.row_settings)
-    for fewer in range(options.retries - 1, -1, -1):
-        if done is not None:
-            break
+    if done is not None:
+        return done
+    for fewer in range(options.retries):  # one row.json: at most one of these matches
         done = load_row(seq_dir, replace(options, retries=fewer).row_settings)
-        if done is not None and done.crash:
-            done = None
-    return done
+        if done is not None:
+            return None if done.crash else done
+    return None
 
 
 def run_sweep(options: SweepOptions) -> SweepResult:

@@ -42,8 +42,25 @@ def test_each_departure_fails_its_check() -> None:
     rows['terrain_dust_50'] = _row('terrain_dust_50', 17.0, crash='ORB-SLAM3 crash (SIGABRT)')
     rows['terrain_default'] = _row('terrain_default', 4.0)              # only 4x urban
     rows['terrain_snow'] = _row('terrain_snow', 3.0)
-    verdicts = {c.name: c.verdict for c in check_pattern(list(rows.values()))}
-    assert list(verdicts.values())[:5] == ['fail'] * 5, verdicts
+    checks = {c.name: c for c in check_pattern(list(rows.values()))}
+    assert [c.verdict for c in checks.values()][:5] == ['fail'] * 5, checks
+    # a crash is not a loss of track: the line says which one ended the run
+    assert checks['terrain dust 25/50 tracked, 75/100 lost'].detail == (
+        'dust_25 tracked, dust_50 aborted, dust_75 lost, dust_100 lost')
+    assert 'new maps 1)' in checks['urban tracked, <= 2.5x urban_default'].detail
+
+
+def test_an_aborted_row_counts_as_lost_and_says_so() -> None:
+    rows = {r['sequence_id']: r for r in paper_like()}
+    abort = 'ORB-SLAM3 crash (SIGABRT) at frame 645: SO3::exp failed!'
+    rows['urban_dust_100'] = _row('urban_dust_100', 0.5, coverage=0.23, crash=abort)
+    rows['terrain_dust_75'] = _row('terrain_dust_75', 3.0, coverage=0.3, crash=abort)
+    checks = {c.name: c for c in check_pattern(list(rows.values()))}
+    urban = checks['urban tracked, <= 2.5x urban_default']
+    assert urban.verdict == 'fail' and 'urban_dust_100 (0.50 m, coverage 0.23, new maps 0, ' \
+        'aborted)' in urban.detail, urban.detail
+    dust = checks['terrain dust 25/50 tracked, 75/100 lost']
+    assert dust.verdict == 'pass' and 'dust_75 aborted' in dust.detail, dust.detail
 
 
 def test_script_reports_missing_rows_and_exit_code(tmp_path: Path) -> None:

@@ -42,12 +42,23 @@ def other_runs_crashed(crashes: int, runs: int) -> str:
     return f'{crashes} of {runs} runs crashed'
 
 
-def _tracked(row: Mapping[str, Any]) -> bool:
-    """Scored, covered, one map, and the row's own run did not crash (others may have)."""
+def _state(row: Mapping[str, Any]) -> str:
+    """``tracked`` (scored, covered, one map), ``aborted`` or ``lost``.
+
+    ``aborted`` is a row whose own run ORB-SLAM3 ended by crashing (others may have crashed
+    without it): it fails the checks as a lost one does, but on whole routes the upstream
+    ``SO3::exp`` abort, not the weather, is what ended it, and the checks' lines must say so.
+    """
     crash = row.get('crash') or ''
-    own_crash = bool(crash) and not OTHER_RUNS_CRASHED.match(crash)
-    return (row.get('paper_metric_m') is not None and row.get('coverage', 0.0) >= TRACKED_COVERAGE
-            and not row.get('new_maps') and not own_crash)
+    if crash and not OTHER_RUNS_CRASHED.match(crash):
+        return 'aborted'
+    tracked = (row.get('paper_metric_m') is not None
+               and row.get('coverage', 0.0) >= TRACKED_COVERAGE and not row.get('new_maps'))
+    return 'tracked' if tracked else 'lost'
+
+
+def _tracked(row: Mapping[str, Any]) -> bool:
+    return _state(row) == 'tracked'
 
 
 def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
@@ -66,7 +77,8 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
     if need('urban tracked, <= 2.5x urban_default', ['urban_default']) and urban:
         base = err['urban_default']
         bad = [f'{k} ({_fmt(err[k])} m, coverage {by_id[k].get("coverage", 0):.2f}, '
-               f'new maps {by_id[k].get("new_maps") or 0})' for k in urban
+               f'new maps {by_id[k].get("new_maps") or 0}'
+               f'{", aborted" if _state(by_id[k]) == "aborted" else ""})' for k in urban
                if not _tracked(by_id[k]) or base is None or err[k] > URBAN_MAX_RATIO * base]
         out.append(Check('urban tracked, <= 2.5x urban_default', 'fail' if bad else 'pass',
                          f'{len(urban) - len(bad)}/{len(urban)} ok' +
@@ -89,8 +101,8 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
                          ' / '.join(_fmt(v) for v in vals) + f' m vs default {_fmt(t)} m'))
     dust = [f'terrain_dust_{lv}' for lv in (25, 50, 75, 100)]
     if need('terrain dust 25/50 tracked, 75/100 lost', dust):
-        states = ['tracked' if _tracked(by_id[k]) else 'lost' for k in dust]
-        ok = states == ['tracked', 'tracked', 'lost', 'lost']
+        states = [_state(by_id[k]) for k in dust]
+        ok = states[:2] == ['tracked', 'tracked'] and 'tracked' not in states[2:]
         out.append(Check('terrain dust 25/50 tracked, 75/100 lost', 'pass' if ok else 'fail',
                          ', '.join(f'{k[8:]} {s}' for k, s in zip(dust, states))))
     if need('terrain_snow worse than terrain_default', ['terrain_default', 'terrain_snow']):

@@ -57,14 +57,11 @@ def _state(row: Mapping[str, Any]) -> str:
     return 'tracked' if tracked else 'lost'
 
 
-def _tracked(row: Mapping[str, Any]) -> bool:
-    return _state(row) == 'tracked'
-
-
 def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
     """All checks, in the issue's order."""
     by_id = {r['sequence_id']: r for r in rows}
     err = {k: r.get('paper_metric_m') for k, r in by_id.items()}
+    state = {k: _state(r) for k, r in by_id.items()}
     out: list[Check] = []
 
     def need(name: str, ids: Sequence[str]) -> bool:
@@ -78,8 +75,8 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
         base = err['urban_default']
         bad = [f'{k} ({_fmt(err[k])} m, coverage {by_id[k].get("coverage", 0):.2f}, '
                f'new maps {by_id[k].get("new_maps") or 0}'
-               f'{", aborted" if _state(by_id[k]) == "aborted" else ""})' for k in urban
-               if not _tracked(by_id[k]) or base is None or err[k] > URBAN_MAX_RATIO * base]
+               f'{", aborted" if state[k] == "aborted" else ""})' for k in urban
+               if state[k] != 'tracked' or base is None or err[k] > URBAN_MAX_RATIO * base]
         out.append(Check('urban tracked, <= 2.5x urban_default', 'fail' if bad else 'pass',
                          f'{len(urban) - len(bad)}/{len(urban)} ok' +
                          (f'; not: {"; ".join(bad)}' if bad else '')))
@@ -101,7 +98,7 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
                          ' / '.join(_fmt(v) for v in vals) + f' m vs default {_fmt(t)} m'))
     dust = [f'terrain_dust_{lv}' for lv in (25, 50, 75, 100)]
     if need('terrain dust 25/50 tracked, 75/100 lost', dust):
-        states = [_state(by_id[k]) for k in dust]
+        states = [state[k] for k in dust]
         ok = states[:2] == ['tracked', 'tracked'] and 'tracked' not in states[2:]
         out.append(Check('terrain dust 25/50 tracked, 75/100 lost', 'pass' if ok else 'fail',
                          ', '.join(f'{k[8:]} {s}' for k, s in zip(dust, states))))

@@ -15,6 +15,36 @@ def installed_executable(name: str) -> Path:
     return path
 
 
+def sequence_files(root: Path) -> dict[str, bytes]:
+    """Every data file of a sequence folder: all but ``sequence.yaml`` (provenance, not data)."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob('*'))
+            if p.is_file() and p.name != 'sequence.yaml'}
+
+
+def differing_files(a: Path, b: Path) -> list[str]:
+    """Files of two sequence folders that differ, each saying whether its pixels differ too.
+
+    Why not ``assert files(a) == files(b)``: its diff of PNG bytes buries the test's name in CI,
+    and the question a failure asks is whether the renderer or only the compressor differed.
+    """
+    import cv2
+    import numpy as np
+
+    left, right = sequence_files(a), sequence_files(b)
+    out = [f'{name}: only in one' for name in sorted(set(left) ^ set(right))]
+    for name in sorted(set(left) & set(right)):
+        if left[name] == right[name]:
+            continue
+        why = 'bytes differ'
+        if name.endswith('.png'):
+            pixels = [cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+                      for data in (left[name], right[name])]
+            why += (', pixels too' if not np.array_equal(*pixels) else
+                    ', pixels equal (the compressor, not the renderer)')
+        out.append(f'{name}: {why}')
+    return out
+
+
 def textured_image(height: int, width: int, seed: int):  # -> np.ndarray (uint8 HxWx3)
     """Deterministic RGB noise: every pixel distinct enough that a lossy step would show."""
     import numpy as np

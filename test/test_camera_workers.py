@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from test.helpers import differing_files, sequence_files
 
 import pytest
 
@@ -23,19 +24,13 @@ def _generate(out: Path, seq_id: str, parallel: bool, depth: bool = False) -> Pa
     return generate_sequence(parse_sequence_id(seq_id), out, opts, progress=False).path
 
 
-def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob('*'))
-            if p.is_file() and p.name != 'sequence.yaml'}
-
-
 @pytest.mark.parametrize('seq_id', ['urban_rain_100', 'terrain_dust_50'])
 def test_two_camera_processes_write_the_same_bytes_as_one(tmp_path: Path, seq_id: str) -> None:
     # Rain: 3-D particles drawn per camera; dust: per-pixel attenuation with each depth.
     one = _generate(tmp_path / 'one', seq_id, parallel=False, depth=True)
     two = _generate(tmp_path / 'two', seq_id, parallel=True, depth=True)
-    a, b = _files(one), _files(two)
-    assert sorted(a) == sorted(b) and len(a) == 2 + 3 * 4  # 2 tables, 3 frames x 4 PNGs
-    different = [name for name in a if a[name] != b[name]]
+    assert len(sequence_files(one)) == 2 + 3 * 4  # 2 tables, 3 frames x 4 PNGs
+    different = differing_files(one, two)
     assert not different, f'{seq_id}: files differ between 1 and 2 processes: {different}'
     seq = open_sequence(two)
     left, right = seq.read_images(2)

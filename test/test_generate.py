@@ -7,7 +7,7 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-from test.helpers import installed_executable
+from test.helpers import differing_files, installed_executable, sequence_files
 import time
 
 import numpy as np
@@ -25,11 +25,6 @@ import yaml
 pytestmark = pytest.mark.render
 
 SMALL = GenerationOptions(rig=StereoRig.paper(160, 120), max_frames=4)
-
-
-def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob('*'))
-            if p.is_file() and p.name != 'sequence.yaml'}
 
 
 @pytest.fixture(scope='module')
@@ -59,6 +54,7 @@ def test_output_reads_back_with_the_ground_truth_of_the_drive(urban: Path) -> No
     assert 0.2 < finite.mean() < 1.0  # ground and houses near, sky far
     meta = yaml.safe_load((urban / 'sequence.yaml').read_text())
     assert meta['seed'] == 0 and meta['rate_hz'] == 30.0 and meta['software']['version']
+    assert meta['software']['png_deflate'].startswith(('libdeflate', 'zlib'))  # provenance
     assert meta['extra']['route']['world'] == 'urban'
     assert len(meta['extra']['route']['steps']) == 10 and meta['extra']['route']['frames'] == 4
     assert meta['depth']['present'] is True
@@ -69,7 +65,7 @@ def test_same_id_and_seed_give_identical_bytes(urban: Path, tmp_path: Path) -> N
     again = generate_sequence(parse_sequence_id('urban_default'), tmp_path,
                               GenerationOptions(rig=StereoRig.paper(160, 120), max_frames=4,
                                                 write_depth=True), progress=False)
-    assert _files(again.path) == _files(urban)
+    assert not differing_files(again.path, urban)
 
 
 def test_weather_sequences_are_deterministic_too(tmp_path: Path) -> None:
@@ -77,7 +73,7 @@ def test_weather_sequences_are_deterministic_too(tmp_path: Path) -> None:
     options = GenerationOptions(rig=StereoRig.paper(160, 120), max_frames=3)
     a = generate_sequence(spec, tmp_path / 'a', options, progress=False)
     b = generate_sequence(spec, tmp_path / 'b', options, progress=False)
-    assert _files(a.path) == _files(b.path)
+    assert not differing_files(a.path, b.path)
 
 
 def test_weather_changes_pixels_only(urban: Path, tmp_path: Path) -> None:
@@ -90,13 +86,13 @@ def test_weather_changes_pixels_only(urban: Path, tmp_path: Path) -> None:
 
 
 def test_existing_output_is_refused_and_left_untouched(urban: Path) -> None:
-    before = _files(urban)
+    before = sequence_files(urban)
     with pytest.raises(SequenceError, match='already exists'):
         generate_sequence(parse_sequence_id('urban_default'), urban.parent, SMALL,
                           progress=False)
     skipped = generate_sequence(parse_sequence_id('urban_default'), urban.parent,
                                 GenerationOptions(skip_existing=True), progress=False)
-    assert skipped.skipped and _files(urban) == before
+    assert skipped.skipped and sequence_files(urban) == before
 
 
 class _InterruptedSimulator(Simulator):

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
+import os
+from pathlib import Path
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -74,13 +79,60 @@ def test_rejects_bad_level() -> None:
         png.encode_rgb8(_scene_like(), 10)
 
 
-def test_without_isal_the_standard_zlib_gives_a_valid_png(
+def test_without_libdeflate_the_standard_zlib_gives_a_valid_png(
         monkeypatch: pytest.MonkeyPatch) -> None:
     rgb = _scene_like()
     fast = png.encode_rgb8(rgb, 1)
-    monkeypatch.setattr(png, '_isal_zlib', None)
-    assert not png.fast_compressor_available()
+    monkeypatch.setattr(png, '_libdeflate', None)
+    assert png.compressor().startswith('zlib ')
     slow = png.encode_rgb8(rgb, 1)
     back = cv2.imdecode(np.frombuffer(slow, np.uint8), cv2.IMREAD_COLOR_RGB)
     np.testing.assert_array_equal(back, rgb)
     assert slow[:33] == fast[:33]  # same signature and header; only the deflate stream differs
+
+
+_ENCODE_IN_A_FRESH_PROCESS = """
+import hashlib, sys
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from test.test_png_encode import _scene_like
+from vslam_weather_ros.formats import png
+junk = [bytes(np.random.default_rng(i).integers(0, 256, 300_000, np.uint8)) for i in range(8)]
+del junk  # freed, so the encoder's buffers come from memory full of other bytes
+big = np.tile(_scene_like(), (5, 5, 1))
+print(' '.join(hashlib.sha256(png.encode_rgb8(img, level)).hexdigest()
+               for img in (_scene_like(), big) for level in (1, 6)))
+"""
+
+
+def test_bytes_are_the_same_in_other_processes_and_heaps() -> None:
+    # Why: ISA-L once wrote two different streams for the same pixels in two camera processes
+    # (CI, 2026-12-20); the PNG bytes must depend on the pixels and the level only.
+    big = np.tile(_scene_like(), (5, 5, 1))
+    here = ' '.join(hashlib.sha256(png.encode_rgb8(img, level)).hexdigest()
+                    for img in (_scene_like(), big) for level in (1, 6))
+    root = str(Path(__file__).resolve().parents[1])
+    for perturb in ('', '165'):  # glibc fills malloc'd and freed memory with this byte
+        env = {**os.environ, 'MALLOC_PERTURB_': perturb, 'MALLOC_MMAP_THRESHOLD_': '4000000000'}
+        if not perturb:
+            env.pop('MALLOC_PERTURB_')
+        out = subprocess.run([sys.executable, '-c', _ENCODE_IN_A_FRESH_PROCESS, root], env=env,
+                             capture_output=True, text=True, timeout=120, check=True)
+        assert out.stdout.split() == here.split(), f'MALLOC_PERTURB_={perturb!r}'
+
+
+#: sha256 of the test images below as written with deflate 0.9.0 (requirements-core.txt).
+_PINNED = {'libdeflate (deflate 0.9.0)':
+           'a7668cbc158e6a429baf57d8727af4b353fdc4522eca9b4a51828b9f568cd448'}
+
+
+def test_bytes_match_those_of_the_pinned_compressor_on_any_machine() -> None:
+    # The same on every CPU (libdeflate has no per-CPU compressor kernels), so a sequence
+    # written here and in CI, or by two users, has the same PNG bytes where its pixels agree.
+    if png.compressor() not in _PINNED:
+        pytest.skip(f'no pinned digest for {png.compressor()} (requirements-core.txt pins '
+                    f'{next(iter(_PINNED))}): bytes differ by compressor version')
+    big = np.tile(_scene_like(), (5, 5, 1))
+    depth = np.arange(60 * 80, dtype=np.uint16).reshape(60, 80) * 13
+    data = png.encode_rgb8(big, 1) + png.encode_grey16(depth, 1)
+    assert hashlib.sha256(data).hexdigest() == _PINNED[png.compressor()]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+import struct
 from test.helpers import make_native_sequence  # (flake8 files test/ as stdlib)
 import threading
 import time
@@ -297,6 +298,9 @@ def test_fast_png_path_matches_opencv_and_steps_aside_for_other_pngs(tmp_path: P
     assert source._fast_png, "our writer's PNGs should take the fast path"
     data = records[0].left_path.read_bytes()
     assert decode_rgb8(data[:len(data) // 2]) is None          # truncated: OpenCV's turn
+    huge = bytearray(data)
+    huge[16:24] = struct.pack('>II', 60000, 60000)  # IHDR width, height: 10 GB of pixels
+    assert decode_rgb8(bytes(huge)) is None                     # refused before allocating
     rgb = np.random.default_rng(3).integers(0, 256, (40, 50, 3), dtype=np.uint8)
     grey_png = cv2.imencode('.png', rgb[..., 0])[1].tobytes()
     assert decode_rgb8(grey_png) is None                        # not RGB8

@@ -92,7 +92,8 @@ class SequenceMeta:
             'depth': {'present': has_depth, 'encoding': 'uint16 png, millimetres, 0 = sky, '
                       '65535 = >= 65.535 m'} if has_depth else {'present': False},
             'software': {'name': 'vslam_weather_ros', 'version': self.software_version,
-                         **({'world_code': self.world_code} if self.world_code else {})},
+                         **({'world_code': self.world_code} if self.world_code else {}),
+                         'png_deflate': png.compressor()},  # the PNG bytes depend on it
             **({'extra': self.extra} if self.extra else {}),
         }
 
@@ -264,7 +265,7 @@ def read_png_rgb(path: Path) -> np.ndarray:
 
 
 def encode_png_rgb(rgb: np.ndarray, level: int = 1) -> bytes:
-    """PNG bytes of a uint8 HxWx3 RGB image (:mod:`.png`: ISA-L deflate, ~6x libpng's speed)."""
+    """PNG bytes of a uint8 HxWx3 RGB image (:mod:`.png`: libdeflate, ~3x libpng's speed)."""
     try:
         return png.encode_rgb8(rgb, level)
     except ValueError as err:

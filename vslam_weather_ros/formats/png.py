@@ -4,11 +4,17 @@ Why not ``cv2.imencode``: at 800x600 libpng + zlib level 1 costs 16-23 ms per RG
 CPU, as much as rendering the camera, so generation was bound by PNG encoding.  A PNG is a
 small container around a zlib stream of filtered rows; this module writes the container itself
 and filters in numpy (PNG filter *Sub* on every row, ~0.2 ms: one vectorised subtraction), and
-compresses with Intel ISA-L (``isal``) for levels 1-3, which is ~5x faster than zlib at the
-same size (measured 2.5 ms / 357 kB vs zlib's 12 ms / 365 kB on an urban frame, see
-``docs/simulation.md``).  Levels 0 and 4-9, or a machine without ``isal``, use the standard
-library's zlib on the same filtered rows.  Every reader (OpenCV, libpng, Pillow, rosbags tools)
-decodes the result; the bytes are a pure function of (pixels, level, compressor version).
+compresses with libdeflate (``deflate``) at the writer's level (1 by default: ~2x faster than
+zlib level 1 and ~10 % smaller on terrain frames, ``docs/simulation.md``).  Every reader
+(OpenCV, libpng, Pillow, rosbags tools) decodes the result.
+
+Why libdeflate and not Intel ISA-L, 2-3x faster again: the bytes must be a pure function of
+(pixels, level, compressor version), or "same id and seed, same files" fails.  With ISA-L
+(python-isal 1.9.1, level 1) CI once wrote two different IDATs for the same pixels (same
+Adler-32) in two runs of one test; ISA-L's compressor has had reads of uninitialised state
+(intel/isa-l#295) and dispatches to per-CPU kernels.  libdeflate's compressor is deterministic
+for a given version (ebiggers/libdeflate#400).  Without ``deflate`` the standard library's zlib
+is used: valid, deterministic, other bytes, ~2x slower.
 """
 
 from __future__ import annotations
@@ -19,25 +25,25 @@ import zlib
 
 import numpy as np
 
-try:  # optional accelerator: pinned in requirements-core.txt, fall back to zlib without it
-    from isal import isal_zlib as _isal_zlib
-except ImportError:  # pragma: no cover - exercised only on machines without isal
-    _isal_zlib = None
+try:  # pinned in requirements-core.txt; the standard zlib without it (other bytes, slower)
+    import deflate as _libdeflate
+except ImportError:  # pragma: no cover - exercised only on machines without deflate
+    _libdeflate = None
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 #: PNG colour types used here: 0 = greyscale, 2 = truecolour (RGB).
 _GREY, _RGB = 0, 2
 #: PNG row filter type 1 (Sub): each byte minus the byte one pixel to its left, mod 256.
 _FILTER_SUB = 1
-#: ISA-L's levels; other zlib levels go to the standard library.
-FAST_LEVELS = (1, 2, 3)
 
 _scratch = threading.local()
 
 
-def fast_compressor_available() -> bool:
-    """True when ISA-L is installed (levels 1-3 take the fast path)."""
-    return _isal_zlib is not None
+def compressor() -> str:
+    """Which deflate writes the IDATs, with its version: the bytes depend on it (provenance)."""
+    if _libdeflate is not None:
+        return f'libdeflate (deflate {_libdeflate.__version__})'
+    return f'zlib {zlib.ZLIB_RUNTIME_VERSION}'
 
 
 def _chunk(kind: bytes, payload: bytes) -> bytes:
@@ -63,8 +69,8 @@ def _filtered_rows(rows: np.ndarray, bpp: int) -> np.ndarray:
 
 
 def _compress(data: memoryview, level: int) -> bytes:
-    if _isal_zlib is not None and level in FAST_LEVELS:
-        return _isal_zlib.compress(data, level)
+    if _libdeflate is not None:
+        return _libdeflate.zlib_compress(data, level)  # GIL released: encoder threads scale
     return zlib.compress(data, level)
 
 
@@ -97,5 +103,4 @@ def encode_grey16(image: np.ndarray, level: int = 1) -> bytes:
     return _encode(rows, w, h, 16, _GREY, 2, level)
 
 
-__all__ = ['encode_grey16', 'encode_rgb8', 'fast_compressor_available', 'FAST_LEVELS',
-           'PNG_SIGNATURE']
+__all__ = ['compressor', 'encode_grey16', 'encode_rgb8', 'PNG_SIGNATURE']

@@ -2,12 +2,13 @@
 
 Why: PNG playback is bound by decoding (two 800x600 PNGs per stereo frame).  Our writer
 (``formats/png.py``) always stores 8-bit RGB, not interlaced, with the *Sub* filter on every
-row, deflated with ISA-L.  Undoing exactly that is an ISA-L inflate (~1.3 ms, GIL released)
-plus one cumulative sum mod 256 along each row (~0.8 ms): ~2.1 ms against OpenCV's ~3.8 ms for
-the same file.  Any other file (other filters, colour types, bit depths, interlacing, no
-``isal``) returns None here and is decoded by OpenCV, which stays the reference: a test checks
-both give the same pixels.  zlib's Adler-32 check still guards the pixel data; chunk CRCs are
-not checked (a damaged chunk header fails the parse and falls back to OpenCV, which reports it).
+row, in one zlib stream.  Undoing exactly that is a libdeflate inflate into a buffer of the
+known size (~1.3 ms at 800x600, GIL released) plus one cumulative sum mod 256 along each row
+(~0.8 ms): ~2.1 ms against OpenCV's ~3.8 ms for the same file.  Any other file (other filters,
+colour types, bit depths, interlacing, no ``deflate``) returns None here and is decoded by
+OpenCV, which stays the reference: a test checks both give the same pixels.  zlib's Adler-32
+check still guards the pixel data; chunk CRCs are not checked (a damaged chunk header fails the
+parse and falls back to OpenCV, which reports it).
 """
 
 from __future__ import annotations
@@ -18,14 +19,17 @@ from typing import Optional
 import numpy as np
 
 try:
-    from isal import isal_zlib as _inflater
-except ImportError:  # pragma: no cover - without isal OpenCV is as fast as zlib here
+    import deflate as _inflater
+except ImportError:  # pragma: no cover - without deflate OpenCV is as fast as zlib here
     _inflater = None
 
 _SIGNATURE = b'\x89PNG\r\n\x1a\n'
 _HEAD = struct.Struct('>I4s')
 _IHDR = struct.Struct('>IIBBBBB')
 _FILTER_NONE, _FILTER_SUB = 0, 1
+#: Deflate expands at most ~1032x: a header that claims more is damaged (and the buffer for it
+#: is allocated up front), so such a file goes to OpenCV, which reports it.
+_MAX_INFLATE_RATIO = 1032
 
 
 def decode_rgb8(data: bytes) -> Optional[np.ndarray]:
@@ -51,10 +55,14 @@ def decode_rgb8(data: bytes) -> Optional[np.ndarray]:
         if size is None or not idat:
             return None
         height, width = size
-        raw = _inflater.decompress(b''.join(idat) if len(idat) > 1 else idat[0])
-    except (struct.error, ValueError, _inflater.error):
+        stream = b''.join(idat) if len(idat) > 1 else idat[0]
+        expected = height * (1 + 3 * width)
+        if expected > _MAX_INFLATE_RATIO * len(stream) + 64:
+            return None
+        raw = _inflater.zlib_decompress(stream, expected)
+    except (struct.error, ValueError, _inflater.DeflateError):
         return None
-    if len(raw) != height * (1 + 3 * width):
+    if len(raw) != expected:
         return None
     rows = np.frombuffer(raw, np.uint8).reshape(height, 1 + 3 * width)
     filters = rows[:, 0]

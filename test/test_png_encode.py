@@ -91,34 +91,35 @@ def test_without_libdeflate_the_standard_zlib_gives_a_valid_png(
     assert slow[:33] == fast[:33]  # same signature and header; only the deflate stream differs
 
 
-_ENCODE_IN_A_FRESH_PROCESS = """
-import hashlib, sys
+def _digests() -> list[str]:
+    """sha256 of two images (one 5x5 tiles of the other) at levels 1 and 6."""
+    big = np.tile(_scene_like(), (5, 5, 1))
+    return [hashlib.sha256(png.encode_rgb8(img, level)).hexdigest()
+            for img in (_scene_like(), big) for level in (1, 6)]
+
+
+_DIGESTS_IN_A_FRESH_PROCESS = """
+import sys
 import numpy as np
 sys.path.insert(0, sys.argv[1])
-from test.test_png_encode import _scene_like
-from vslam_weather_ros.formats import png
+from test.test_png_encode import _digests
 junk = [bytes(np.random.default_rng(i).integers(0, 256, 300_000, np.uint8)) for i in range(8)]
 del junk  # freed, so the encoder's buffers come from memory full of other bytes
-big = np.tile(_scene_like(), (5, 5, 1))
-print(' '.join(hashlib.sha256(png.encode_rgb8(img, level)).hexdigest()
-               for img in (_scene_like(), big) for level in (1, 6)))
+print(' '.join(_digests()))
 """
 
 
 def test_bytes_are_the_same_in_other_processes_and_heaps() -> None:
     # Why: ISA-L once wrote two different streams for the same pixels in two camera processes
     # (CI, 2026-12-20); the PNG bytes must depend on the pixels and the level only.
-    big = np.tile(_scene_like(), (5, 5, 1))
-    here = ' '.join(hashlib.sha256(png.encode_rgb8(img, level)).hexdigest()
-                    for img in (_scene_like(), big) for level in (1, 6))
+    here = _digests()
     root = str(Path(__file__).resolve().parents[1])
-    for perturb in ('', '165'):  # glibc fills malloc'd and freed memory with this byte
-        env = {**os.environ, 'MALLOC_PERTURB_': perturb, 'MALLOC_MMAP_THRESHOLD_': '4000000000'}
-        if not perturb:
-            env.pop('MALLOC_PERTURB_')
-        out = subprocess.run([sys.executable, '-c', _ENCODE_IN_A_FRESH_PROCESS, root], env=env,
+    base = {k: v for k, v in os.environ.items() if k != 'MALLOC_PERTURB_'}
+    for perturb in ({}, {'MALLOC_PERTURB_': '165'}):  # glibc fills malloc'd/freed memory
+        env = {**base, **perturb, 'MALLOC_MMAP_THRESHOLD_': '4000000000'}
+        out = subprocess.run([sys.executable, '-c', _DIGESTS_IN_A_FRESH_PROCESS, root], env=env,
                              capture_output=True, text=True, timeout=120, check=True)
-        assert out.stdout.split() == here.split(), f'MALLOC_PERTURB_={perturb!r}'
+        assert out.stdout.split() == here, f'environment {perturb}'
 
 
 #: sha256 of the test images below as written with deflate 0.9.0 (requirements-core.txt).

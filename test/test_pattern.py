@@ -104,3 +104,32 @@ def test_a_median_row_whose_other_runs_crashed_is_still_tracked() -> None:
     rows['urban_default'] = _row('urban_default', 1.0, crash='ORB-SLAM3 crash (SIGABRT) at 9')
     checks = {c.name: c.verdict for c in check_pattern(list(rows.values()))}
     assert checks['urban tracked, <= 2.5x urban_default'] == 'fail', checks
+
+
+def test_lost_fog_rows_are_ranked_by_the_route_they_lost_not_their_metres() -> None:
+    """Whole terrain routes, 2026-12-20: fog 50/75/100 lost at coverage 0.64/0.24/0.11 with
+    134/129/129 m, the offset between disconnected maps; ranking those metres failed a pattern
+    that coverage shows rising.  A lost row is worse than a tracked one whatever its metres."""
+    rows = {r['sequence_id']: r for r in paper_like()}
+    abort = 'ORB-SLAM3 crash (SIGABRT) at frame 2479: SO3::exp failed!'
+    rows['terrain_default'] = _row('terrain_default', 5.78)
+    rows['terrain_fog_25'] = _row('terrain_fog_25', 2.31, coverage=0.76, crash=abort)
+    for level, err, coverage, maps in ((50, 134.45, 0.64, 7), (75, 128.64, 0.24, 12),
+                                       (100, 129.04, 0.11, 4)):
+        rows[f'terrain_fog_{level}'] = _row(f'terrain_fog_{level}', err, coverage, maps)
+
+    def fog() -> object:
+        checks = {c.name: c for c in check_pattern(list(rows.values()))}
+        return checks['terrain fog rises, >= 3x from fog 50']
+
+    check = fog()
+    assert check.verdict == 'pass', check.line()
+    assert check.detail.startswith('aborted (2.31 m, coverage 0.76) / lost (134.45 m, '
+                                   'coverage 0.64)'), check.detail
+    assert check.detail.endswith('lost at 50, 75, 100 % (the paper tracked every fog level)')
+    rows['terrain_fog_75'] = _row('terrain_fog_75', 128.64, 0.70, 12)  # lost less than 50 %
+    assert fog().verdict == 'fail'
+    rows['terrain_fog_75'] = _row('terrain_fog_75', 12.0)  # tracked after a lost 50 %
+    assert fog().verdict == 'fail'
+    rows['terrain_fog_50'] = _row('terrain_fog_50', 11.0)  # tracked, but under 3x default
+    assert fog().verdict == 'fail'

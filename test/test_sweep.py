@@ -17,11 +17,12 @@ from test.helpers import installed_executable
 
 import pytest
 
+from vslam_weather_ros.catalog import parse_sequence_id, SequenceSpec
 from vslam_weather_ros.cli import sweep
 from vslam_weather_ros.evaluation.pattern import check_pattern
 from vslam_weather_ros.evaluation.row_store import load_row
 from vslam_weather_ros.evaluation.table import markdown_table, PAPER_TABLE3, SweepRow
-from vslam_weather_ros.sim.code_digest import world_code_digest
+from vslam_weather_ros.sim.code_digest import weather_code_digest, world_code_digest
 
 pytestmark = pytest.mark.slow
 
@@ -202,8 +203,10 @@ def test_row_settings_hold_loop_closing_and_the_world_code(tmp_path: Path) -> No
     every sequence generated on the way follow it (2026-12-18: rows from before and after the
     road-snow change would have been joined)."""
     base = dict(specs=(), out=str(tmp_path), slam='orbslam3')
-    settings = sweep.SweepOptions(**base).row_settings
+    spec = parse_sequence_id('urban_fog_50')
+    settings = sweep.SweepOptions(**base).settings_for(spec)
     assert settings['loop_closing'] is True and settings['world_code'] == world_code_digest()
+    assert settings['weather_code'] == weather_code_digest(spec.weather)
     assert sweep.SweepOptions(**base, loop_closing=False).row_settings['loop_closing'] is False
 
 
@@ -214,12 +217,17 @@ def test_a_sequence_from_other_simulator_code_is_reported_not_silent(
     meta = data / 'urban_default' / 'sequence.yaml'
     text = meta.read_text()
     assert f'world_code: {world_code_digest()}' in text  # generate stamps what rendered it
-    meta.write_text(text.replace(world_code_digest(), '0123456789abcdef'))
+    clear = weather_code_digest(parse_sequence_id('urban_default').weather)
+    assert f'weather_code: {clear}' in text
+    meta.write_text(text.replace(world_code_digest(), '0123456789abcdef')
+                    .replace(clear, 'fedcba9876543210'))
     assert sweep.main(['--seqs', 'urban_default', '--data-root', str(data), '--out',
                        str(tmp_path / 'report'), *SMALL]) == 0
     err = capsys.readouterr().err
     assert 'rendered by other simulator code (world code 0123456789abcdef, this install ' \
         f'{world_code_digest()})' in err, err
+    assert 'rendered with other weather physics (weather code fedcba9876543210, this ' \
+        f'install {clear} for clear)' in err, err
     (row,) = list(csv.DictReader((tmp_path / 'report' / 'sweep.csv').open()))
     assert row['note'].startswith('rendered by other simulator code'), row
 
@@ -285,14 +293,40 @@ def test_resume_with_retries_reruns_only_rows_where_a_run_crashed(tmp_path: Path
     from vslam_weather_ros.evaluation.row_store import save_row
 
     plain = sweep.SweepOptions(specs=(), out=tmp_path, slam='orbslam3', runs=3)
-    fine, crashed = tmp_path / 'urban_default', tmp_path / 'urban_snow'
-    for folder, crash in ((fine, ''), (crashed, '2 of 3 runs crashed')):
-        folder.mkdir()
-        save_row(folder, SweepRow(folder.name, 0.5, frames=9, crash=crash), plain.row_settings)
+    fine, crashed = parse_sequence_id('urban_default'), parse_sequence_id('urban_snow')
+    for spec, crash in ((fine, ''), (crashed, '2 of 3 runs crashed')):
+        (tmp_path / spec.id).mkdir()
+        save_row(tmp_path / spec.id, SweepRow(spec.id, 0.5, frames=9, crash=crash),
+                 plain.settings_for(spec))
     retrying = replace(plain, retries=3)
-    assert sweep.kept_row(fine, retrying) == sweep.kept_row(fine, plain) is not None
-    assert sweep.kept_row(crashed, plain) is not None and sweep.kept_row(crashed, retrying) is None
-    assert sweep.kept_row(fine, replace(retrying, runs=5)) is None  # other settings still rerun
+
+    def kept(spec: SequenceSpec, options: sweep.SweepOptions) -> SweepRow | None:
+        return sweep.kept_row(tmp_path / spec.id, spec, options)
+
+    assert kept(fine, retrying) == kept(fine, plain) is not None
+    assert kept(crashed, plain) is not None and kept(crashed, retrying) is None
+    assert kept(fine, replace(retrying, runs=5)) is None  # other settings still rerun
+
+
+def test_resume_reruns_a_row_whose_weather_physics_changed(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Recalibrating fog 50 % (2026-12-21) must rerun the fog-50 rows and keep the others:
+    a whole-route ORB-SLAM3 row is ~20 min, the catalog ~12 h."""
+    from vslam_weather_ros.evaluation.row_store import save_row
+    from vslam_weather_ros.sim import weather_model
+
+    options = sweep.SweepOptions(specs=(), out=tmp_path, slam='orbslam3', runs=3)
+    specs = [parse_sequence_id(i) for i in ('terrain_default', 'terrain_fog_50')]
+    for spec in specs:
+        (tmp_path / spec.id).mkdir()
+        save_row(tmp_path / spec.id, SweepRow(spec.id, 1.0, frames=9), options.settings_for(spec))
+    assert all(sweep.kept_row(tmp_path / s.id, s, options) is not None for s in specs)
+    retuned = tuple((level, 2 * v if level == 0.5 else v)
+                    for level, v in weather_model.FOG_VISIBILITY_M)
+    monkeypatch.setattr(weather_model, 'FOG_VISIBILITY_M', retuned)
+    clear, fog = specs
+    assert sweep.kept_row(tmp_path / clear.id, clear, options) is not None
+    assert sweep.kept_row(tmp_path / fog.id, fog, options) is None
 
 
 PUBLISHED_ROWS = Path(__file__).resolve().parents[1] / 'docs' / 'results'

@@ -45,7 +45,7 @@ from vslam_weather_ros.evaluation.row_store import load_row, save_row
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
 from vslam_weather_ros.evaluation.trajectory import (
     read_bag, read_native_ground_truth, Trajectory, write_tum)
-from vslam_weather_ros.sim.code_digest import world_code_digest
+from vslam_weather_ros.sim.code_digest import weather_code_digest, world_code_digest
 
 PROG = 'sweep'
 REPORT_FILES = ('sweep.md', 'sweep.csv', 'sweep.png', 'sweep.json')
@@ -85,13 +85,22 @@ class SweepOptions:
         """What makes two rows comparable (``--resume`` reuses a row only under these).
 
         ``world_code``: rows rendered or scored by other simulator code (another default
-        vocabulary too) are rerun, so a resumed sweep never mixes two worlds.
+        vocabulary too) are rerun, so a resumed sweep never mixes two worlds.  The weather's
+        own physics is per row (:meth:`settings_for`).
         """
         return {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
                 'width': self.width, 'height': self.height, 'seed': self.seed,
                 'vocabulary': self.vocabulary, 'vo_params': self.vo_params, 'rate': self.rate,
                 'loop_closing': self.loop_closing, 'retries': self.retries,
                 'world_code': world_code_digest()}
+
+    def settings_for(self, spec: SequenceSpec) -> dict:
+        """:attr:`row_settings` plus ``weather_code``, the physics of ``spec``'s weather.
+
+        So a recalibrated fog level reruns the fog rows only, not the whole catalog
+        (``sim/code_digest.py``).
+        """
+        return {**self.row_settings, 'weather_code': weather_code_digest(spec.weather)}
 
 
 # --------------------------------------------------------------------------- sequences
@@ -142,18 +151,19 @@ def _add_baseline(row: SweepRow, spec: SequenceSpec, seq_dir: Path,
     path, generated = ensure_sequence(spec, options)
     row = replace(row, baseline_vo_m=baseline_error(path, ground_truth(path, options.max_frames),
                                                     options))
-    save_row(seq_dir, row, options.row_settings)
+    save_row(seq_dir, row, options.settings_for(spec))
     discard_if_generated(path, generated, options)
     return row
 
 
-def reuse_notes(path: Path, frames: int, options: SweepOptions) -> list[str]:
+def reuse_notes(path: Path, frames: int, options: SweepOptions,
+                spec: SequenceSpec) -> list[str]:
     """How a sequence found on disk differs from what this sweep would generate.
 
     Existing sequences are reused, never regenerated (never overwritten), so a shorter one,
     one at another resolution (which changes VO accuracy several-fold) or one rendered by
-    other simulator code would otherwise make rows silently incomparable.  Each difference is
-    a warning on stderr and a row note.
+    other simulator code or weather physics would otherwise make rows silently incomparable.
+    Each difference is a warning on stderr and a row note.
     """
     from vslam_weather_ros.formats.native import open_sequence
 
@@ -169,6 +179,10 @@ def reuse_notes(path: Path, frames: int, options: SweepOptions) -> list[str]:
     if rendered_by and rendered_by != ours:
         notes.append(f'rendered by other simulator code (world code {rendered_by}, this '
                      f'install {ours})')
+    rendered_weather = seq.meta.weather_code if seq.meta else ''
+    if rendered_weather and rendered_weather != (wanted := weather_code_digest(spec.weather)):
+        notes.append(f'rendered with other weather physics (weather code {rendered_weather}, '
+                     f'this install {wanted} for {spec.weather.to_string()})')
     for note in notes:
         print(f'{PROG}: warning: {path}: {note}; scoring it as it is (remove it to '
               f'regenerate)', file=sys.stderr, flush=True)
@@ -451,18 +465,18 @@ def _row(spec: SequenceSpec, gt: Trajectory, est: Trajectory | None, seq_dir: Pa
                     note)
 
 
-def kept_row(seq_dir: Path, options: SweepOptions) -> SweepRow | None:
+def kept_row(seq_dir: Path, spec: SequenceSpec, options: SweepOptions) -> SweepRow | None:
     """The finished row ``--resume`` keeps, or None to run the sequence.
 
     A row saved with fewer ``--retries`` whose runs all finished is what the retries would
     have produced too (they start only after a crash), so it is kept: resuming a sweep with
     ``--retries 3`` reruns only the rows where a run crashed.
     """
-    done = load_row(seq_dir, options.row_settings)
+    done = load_row(seq_dir, options.settings_for(spec))
     if done is not None:
         return done
     for fewer in range(options.retries):  # one row.json: at most one of these matches
-        done = load_row(seq_dir, replace(options, retries=fewer).row_settings)
+        done = load_row(seq_dir, replace(options, retries=fewer).settings_for(spec))
         if done is not None:
             return None if done.crash else done
     return None
@@ -495,7 +509,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
     bar = tqdm(options.specs, desc='sweep', unit='seq', disable=not options.progress)
     for spec in bar:
         bar.set_postfix_str(spec.id)
-        done = kept_row(out / spec.id, options) if options.resume else None
+        done = kept_row(out / spec.id, spec, options) if options.resume else None
         if done is not None:
             if options.baseline and options.slam != 'builtin' and done.baseline_vo_m is None:
                 done = _add_baseline(done, spec, out / spec.id, options)
@@ -503,7 +517,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
             continue
         path, generated = ensure_sequence(spec, options)
         gt = ground_truth(path, options.max_frames)
-        short = '; '.join(reuse_notes(path, len(gt), options))
+        short = '; '.join(reuse_notes(path, len(gt), options, spec))
         seq_dir = out / spec.id
         seq_dir.mkdir(parents=True, exist_ok=True)
         extra: dict = {}
@@ -525,7 +539,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
             extra['baseline_vo_m'] = baseline_error(path, gt, options)
         rows.append(replace(_row(spec, gt, est, seq_dir,
                                  '; '.join(n for n in (short, note) if n)), **extra))
-        save_row(seq_dir, rows[-1], options.row_settings)
+        save_row(seq_dir, rows[-1], options.settings_for(spec))
         discard_if_generated(path, generated, options)
         if options.progress:
             r = rows[-1]

@@ -14,7 +14,8 @@ from typing import Any, Mapping, Sequence
 
 #: Thresholds (documented in docs/evaluation.md): urban worst case is the paper's 2.2x (fog 100)
 #: with some margin; "far harder" terrain is set at 5x (paper 12x); terrain fog from 50 % on at
-#: 3x (paper 3.7-6.7x); tracked = coverage >= 0.95 and no new map.
+#: 3x (paper 3.7-6.7x; a lost row counts as more, see :func:`_harm`); tracked = coverage >= 0.95
+#: and no new map.
 URBAN_MAX_RATIO = 2.5
 TERRAIN_MIN_RATIO = 5.0
 TERRAIN_FOG_MIN_RATIO = 3.0
@@ -89,13 +90,17 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
     fog = [f'terrain_fog_{lv}' for lv in (25, 50, 75, 100)]
     if need('terrain fog rises, >= 3x from fog 50', ['terrain_default', *fog]):
         t = err['terrain_default']
-        vals = [err[k] for k in fog]
-        rising = all(a is not None and b is not None and b >= a for a, b in zip(vals, vals[1:]))
-        strong = t is not None and all(v is not None and v >= TERRAIN_FOG_MIN_RATIO * t
-                                       for v in vals[1:])
+        harm = [_harm(by_id[k], state[k]) for k in fog]
+        rising = all(a is not None and b is not None and b >= a for a, b in zip(harm, harm[1:]))
+        strong = t is not None and all(
+            h is not None and (h[0] == 1 or h[1] >= TERRAIN_FOG_MIN_RATIO * t) for h in harm[1:])
+        lost = [k[12:] for k, h in zip(fog, harm) if h is not None and h[0] == 1]
         out.append(Check('terrain fog rises, >= 3x from fog 50',
                          'pass' if rising and strong else 'fail',
-                         ' / '.join(_fmt(v) for v in vals) + f' m vs default {_fmt(t)} m'))
+                         ' / '.join(_harm_text(by_id[k], state[k]) for k in fog)
+                         + f' vs default {_fmt(t)} m'
+                         + (f'; lost at {", ".join(lost)} % (the paper tracked every fog level)'
+                            if lost else '')))
     dust = [f'terrain_dust_{lv}' for lv in (25, 50, 75, 100)]
     if need('terrain dust 25/50 tracked, 75/100 lost', dust):
         states = [state[k] for k in dust]
@@ -113,6 +118,27 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
             ratio = err[k] / t if err[k] is not None and t else None
             out.append(Check(f'{k} ratio', 'info', f'{_fmt(ratio)}x (paper {paper:.2f}x)'))
     return out
+
+
+def _harm(row: Mapping[str, Any], state: str) -> tuple[int, float] | None:
+    """How much a weather hurt, comparable across tracked and lost rows.
+
+    A lost row is worse than any tracked one, and of two lost rows the one that lost more of
+    the route is worse.  Their metres are not compared: a lost run's error is the offset
+    between disconnected maps (~130 m on every lost whole terrain route, 2026-12-20: fog 50 /
+    75 / 100 gave 134 / 129 / 129 m at coverage 0.64 / 0.24 / 0.11).  A row aborted by the
+    upstream crash without having lost its map is ranked by the error it had until then.
+    """
+    error = row.get('paper_metric_m')
+    if state == 'lost' or (state == 'aborted' and row.get('new_maps')):
+        return (1, 1.0 - float(row.get('coverage') or 0.0))
+    return None if error is None else (0, float(error))
+
+
+def _harm_text(row: Mapping[str, Any], state: str) -> str:
+    if state == 'tracked':
+        return f'{_fmt(row.get("paper_metric_m"))} m'
+    return f'{state} ({_fmt(row.get("paper_metric_m"))} m, coverage {row.get("coverage", 0):.2f})'
 
 
 def _fmt(value: float | None) -> str:

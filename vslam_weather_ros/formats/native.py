@@ -75,6 +75,9 @@ class SequenceMeta:
     software_version: str = __version__
     #: digest of the simulator code that rendered it (``sim.code_digest``); '' = not recorded
     world_code: str = ''
+    #: digest of the physics its weather was rendered with (``sim.code_digest``); '' = not
+    #: recorded (sequences before 2026-12-21)
+    weather_code: str = ''
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_yaml_dict(self, *, frame_count: int, has_depth: bool) -> dict[str, Any]:
@@ -93,6 +96,7 @@ class SequenceMeta:
                       '65535 = >= 65.535 m'} if has_depth else {'present': False},
             'software': {'name': 'vslam_weather_ros', 'version': self.software_version,
                          **({'world_code': self.world_code} if self.world_code else {}),
+                         **({'weather_code': self.weather_code} if self.weather_code else {}),
                          'png_deflate': png.compressor()},  # the PNG bytes depend on it
             **({'extra': self.extra} if self.extra else {}),
         }
@@ -110,6 +114,7 @@ class SequenceMeta:
                 epoch_ns=int(data.get('epoch_ns', 0)),
                 software_version=str((data.get('software') or {}).get('version', '')),
                 world_code=str((data.get('software') or {}).get('world_code', '')),
+                weather_code=str((data.get('software') or {}).get('weather_code', '')),
                 extra=dict(data.get('extra') or {}),
             )
         except (TypeError, ValueError, AttributeError) as err:

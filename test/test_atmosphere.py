@@ -73,9 +73,10 @@ def test_contrast_falls_with_level_and_with_distance() -> None:
         # Ground part only (rows 10..): sky is constant anyway.
         contrasts = [_contrast(o[10:]) for o in outs]
         assert all(a > b for a, b in zip(contrasts, contrasts[1:])), (family, contrasts)
-        # In one frame: near rows (bottom) keep more contrast than far rows (top).
-        mid = outs[1]
-        near, far = _contrast(mid[-20:]), _contrast(mid[10:30])
+        # In one frame: near rows (bottom) keep more contrast than far rows (top); at 75 %
+        # (fog 60 m, dust 100 m): dust 50 % is a 600 m haze that barely marks this scene.
+        thick = outs[2]
+        near, far = _contrast(thick[-20:]), _contrast(thick[10:30])
         assert near > 2.0 * far, (family, near, far)
 
 

@@ -14,7 +14,7 @@ The mapping, in short (levels are the AirSim intensities, 0..1):
   log-interpolated; below 0.25 the extinction falls linearly to zero.  ``beta = 2.996 / V``
   (5 % contrast threshold), the same for R, G and B (fog droplets are much larger than the
   wavelength), grey-white airlight.
-* **dust**: 800 m at 0.25 and 400 m at 0.5 (the hills stay: the paper tracked terrain there),
+* **dust**: 800 m at 0.25 and 600 m at 0.5 (the hills stay: the paper tracked terrain there),
   then it closes in, 100 m at 0.75 and 40 m at 1.0 (green channel); per-channel extinction
   stronger in blue than red, ochre airlight, dimmer warm sun and fine wind-blown grains as real
   3-D particles.  The table is calibrated so ORB-SLAM3 on our worlds shows the paper's Table 3
@@ -44,7 +44,7 @@ DEFAULT_EXPOSURE_S = 1.0 / 60.0
 #: the nearest hills, 100 % dense fog; dust thins more slowly at first (25-50 % keep the hills:
 #: the paper tracked terrain there) and then closes in (75-100 %: the paper lost terrain).
 FOG_VISIBILITY_M = ((0.25, 600.0), (0.5, 100.0), (0.75, 60.0), (1.0, 35.0))
-DUST_VISIBILITY_M = ((0.25, 800.0), (0.5, 400.0), (0.75, 100.0), (1.0, 40.0))
+DUST_VISIBILITY_M = ((0.25, 800.0), (0.5, 600.0), (0.75, 100.0), (1.0, 40.0))
 #: Dust extinction relative to the green channel: blue scattered more than red.
 DUST_BETA_RGB = (0.80, 1.0, 1.30)
 #: Visibility at intensity 1.0 of the haze that comes with rain and snow.

@@ -26,8 +26,9 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
-    # Read by path at run time (nodes/dds_profile.py): installed as a file, never zipped.
-    package_data={PACKAGE: ['nodes/fastdds_writers.xml']},
+    # Read by path at run time (nodes/dds_profile.py, slam/sim3_guard.py): installed as files,
+    # never zipped.
+    package_data={PACKAGE: ['nodes/fastdds_writers.xml', 'slam/sim3_guard.c']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),

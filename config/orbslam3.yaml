@@ -16,3 +16,4 @@ orbslam3:
     frame_timeout_s: 60.0        # a frame unanswered this long is a hang (child killed)
     log_path: ''                 # keep ORB-SLAM3's own output here ('' = a temporary file)
     loop_closing: true           # false: loopClosing: 0 (no loop closing thread, no SO3::exp aborts)
+    sim3_guard: true             # skip the degenerate Sim3 samples ORB-SLAM3 1.0 aborts on (#608)

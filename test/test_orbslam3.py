@@ -218,6 +218,22 @@ def test_orbslam3_runs_without_loop_closing(small_vocabulary: Path, sequence: Pa
     assert run.events.get('loops', 0) == 0
 
 
+@needs_orbslam3
+def test_the_sim3_guard_is_preloaded_unless_switched_off(small_vocabulary: Path,
+                                                         sequence: Path) -> None:
+    """Guarded where it can be built (it changes nothing but the abort: test_sim3_guard);
+    the stats say which, so a row never claims a guard that did not run."""
+    from vslam_weather_ros.slam.orbslam3_runner import run_sequence
+    from vslam_weather_ros.slam.sim3_guard import build_guard
+
+    buildable = build_guard().path is not None
+    for wanted in (True, False):
+        run, _ = run_sequence(sequence, small_vocabulary, max_frames=10, sim3_guard=wanted)
+        assert run.failure is None, run.summary()
+        stats = run.stats()
+        assert stats['sim3_guard'] is (wanted and buildable) and stats['sim3_rescues'] == 0
+
+
 LOOP_FREE_FRAMES = 300
 
 

@@ -308,6 +308,51 @@ def test_resume_with_retries_reruns_only_rows_where_a_run_crashed(tmp_path: Path
     assert kept(fine, replace(retrying, runs=5)) is None  # other settings still rerun
 
 
+def test_resume_with_the_sim3_guard_reruns_only_rows_where_a_run_crashed(
+        tmp_path: Path) -> None:
+    """The guard acts only where an unguarded run aborts: a row from before it (no
+    ``sim3_guard`` key) or from a run without it is kept when all its runs finished, and
+    a guarded row is not what --no-sim3-guard asks for."""
+    from vslam_weather_ros.evaluation.row_store import save_row
+
+    guarded = sweep.SweepOptions(specs=(), out=tmp_path, slam='orbslam3', runs=3, retries=3)
+    assert guarded.row_settings['sim3_guard'] is True
+    assert 'sim3_guard' not in replace(guarded, slam='builtin').row_settings
+    unguarded = replace(guarded, sim3_guard=False)
+    rows = {}
+    for name, crash, legacy in (('urban_default', '', True), ('urban_snow', '1 of 4 runs '
+                                'crashed', True), ('urban_rain', '', False),
+                                ('urban_fog_50', '2 of 5 runs crashed', False)):
+        spec = parse_sequence_id(name)
+        settings = unguarded.settings_for(spec)
+        if legacy:
+            del settings['sim3_guard']
+        (tmp_path / name).mkdir()
+        save_row(tmp_path / name, SweepRow(name, 0.5, frames=9, crash=crash), settings)
+        rows[name] = spec
+
+    def kept(name: str, options: sweep.SweepOptions) -> bool:
+        return sweep.kept_row(tmp_path / name, rows[name], options) is not None
+
+    assert [kept(n, guarded) for n in rows] == [True, False, True, False]
+    assert [kept(n, unguarded) for n in rows] == [False, False, True, True]
+    (tmp_path / 'terrain_default').mkdir()
+    spec = rows['terrain_default'] = parse_sequence_id('terrain_default')
+    save_row(tmp_path / spec.id, SweepRow(spec.id, 2.0, frames=9), guarded.settings_for(spec))
+    assert kept(spec.id, guarded) and not kept(spec.id, unguarded)
+
+
+def test_sweep_without_a_compiler_records_an_unguarded_row(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+        ) -> None:
+    monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path / 'cache'))
+    monkeypatch.setenv('CC', str(tmp_path / 'no-such-cc'))
+    options = sweep.SweepOptions(specs=(), out=tmp_path, slam='orbslam3')
+    assert sweep.with_available_guard(options).sim3_guard is False
+    assert 'without the Sim3 abort guard' in capsys.readouterr().err
+    assert sweep.with_available_guard(replace(options, sim3_guard=False)).sim3_guard is False
+
+
 def test_resume_reruns_a_row_whose_weather_physics_changed(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Recalibrating fog 50 % (2026-12-21) must rerun the fog-50 rows and keep the others:

@@ -27,6 +27,12 @@ def default_data_root() -> Path:
     return Path(xdg) / 'vslam_weather_ros'
 
 
+def cache_root(kind: str) -> Path:
+    """``$XDG_CACHE_HOME/vslam_weather_ros/<kind>`` (``~/.cache/...``): what can be rebuilt."""
+    xdg = os.environ.get('XDG_CACHE_HOME') or str(Path.home() / '.cache')
+    return Path(xdg) / 'vslam_weather_ros' / kind
+
+
 def data_root(explicit: str | os.PathLike[str] | None = None) -> Path:
     return Path(explicit).expanduser() if explicit else default_data_root()
 

@@ -32,7 +32,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Sequence
+from typing import Iterator, Sequence
 
 from vslam_weather_ros.catalog import expand_ids, SequenceSpec
 from vslam_weather_ros.cli.common import cli_argv, print_error
@@ -74,6 +74,7 @@ class SweepOptions:
     vocabulary: str | None = None
     frame_timeout_s: float = 60.0
     loop_closing: bool = True
+    sim3_guard: bool = True
     runs: int = 1
     baseline: bool = False
     resume: bool = False
@@ -86,13 +87,18 @@ class SweepOptions:
 
         ``world_code``: rows rendered or scored by other simulator code (another default
         vocabulary too) are rerun, so a resumed sweep never mixes two worlds.  The weather's
-        own physics is per row (:meth:`settings_for`).
+        own physics is per row (:meth:`settings_for`).  ``sim3_guard`` (ORB-SLAM3 rows only):
+        whether the child ran with the Sim3 abort guard (:mod:`~vslam_weather_ros.slam.
+        sim3_guard`); see :func:`kept_row` for the rows made without it.
         """
-        return {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
-                'width': self.width, 'height': self.height, 'seed': self.seed,
-                'vocabulary': self.vocabulary, 'vo_params': self.vo_params, 'rate': self.rate,
-                'loop_closing': self.loop_closing, 'retries': self.retries,
-                'world_code': world_code_digest()}
+        settings = {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
+                    'width': self.width, 'height': self.height, 'seed': self.seed,
+                    'vocabulary': self.vocabulary, 'vo_params': self.vo_params,
+                    'rate': self.rate, 'loop_closing': self.loop_closing,
+                    'retries': self.retries, 'world_code': world_code_digest()}
+        if self.slam == 'orbslam3':
+            settings['sim3_guard'] = self.sim3_guard
+        return settings
 
     def settings_for(self, spec: SequenceSpec) -> dict:
         """:attr:`row_settings` plus ``weather_code``, the physics of ``spec``'s weather.
@@ -221,7 +227,8 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
         run, rig = run_sequence(path, vocabulary, max_frames=options.max_frames,
                                 log_path=work_dir / 'orbslam3.log',
                                 frame_timeout_s=options.frame_timeout_s,
-                                loop_closing=options.loop_closing)
+                                loop_closing=options.loop_closing,
+                                sim3_guard=options.sim3_guard)
     except ChildFailure as failure:  # did not even start: still a row, never a lost sweep
         stats = {'frames': 0, 'tracked': 0, 'untracked': options.max_frames or 0,
                  'crash': f'{failure} (at start-up)', 'crash_frame': None}
@@ -333,6 +340,9 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
         parts.append(f'{stats["new_maps"]} new maps')
     if stats.get('loops'):
         parts.append(f'{stats["loops"]} loop/merge detections')
+    if stats.get('sim3_rescues'):
+        parts.append(f'{stats["sim3_rescues"]} degenerate Sim3 samples skipped (each an abort '
+                     f'without the guard)')
     if stats.get('runs'):
         runs = ' / '.join('lost' if m is None else f'{m:.2f}' for m in stats['runs'])
         wanted = stats.get('runs_wanted', len(stats['runs']))
@@ -465,18 +475,53 @@ def _row(spec: SequenceSpec, gt: Trajectory, est: Trajectory | None, seq_dir: Pa
                     note)
 
 
+def _same_unless_crashed(options: SweepOptions, spec: SequenceSpec) -> Iterator[dict]:
+    """Settings whose rows equal ours as long as none of their runs crashed.
+
+    Fewer ``--retries``: retries start only after a crash.  No Sim3 guard (rows from before
+    the guard have no ``sim3_guard`` key): the guard acts only where an unguarded run aborts.
+    """
+    guards: tuple[bool | None, ...] = (options.sim3_guard,)
+    if options.slam == 'orbslam3' and options.sim3_guard:
+        guards += (False, None)  # None: the key is missing
+    for retries in range(options.retries + 1):
+        for guard in guards:
+            if (retries, guard) == (options.retries, options.sim3_guard):
+                continue
+            settings = replace(options, retries=retries).settings_for(spec)
+            if guard is None:
+                settings.pop('sim3_guard', None)
+            elif 'sim3_guard' in settings:
+                settings['sim3_guard'] = guard
+            yield settings
+
+
+def with_available_guard(options: SweepOptions) -> SweepOptions:
+    """``options`` with ``sim3_guard`` off where it cannot be built: rows say what ran."""
+    if not options.sim3_guard:
+        return options
+    from vslam_weather_ros.slam.sim3_guard import build_guard
+
+    build = build_guard()
+    if build.path is not None:
+        return options
+    print(f'{PROG}: ORB-SLAM3 runs without the Sim3 abort guard: {build.reason}',
+          file=sys.stderr)
+    return replace(options, sim3_guard=False)
+
+
 def kept_row(seq_dir: Path, spec: SequenceSpec, options: SweepOptions) -> SweepRow | None:
     """The finished row ``--resume`` keeps, or None to run the sequence.
 
-    A row saved with fewer ``--retries`` whose runs all finished is what the retries would
-    have produced too (they start only after a crash), so it is kept: resuming a sweep with
-    ``--retries 3`` reruns only the rows where a run crashed.
+    A row saved under :func:`_same_unless_crashed` settings whose runs all finished is what
+    this sweep would have produced too, so it is kept: resuming a sweep with ``--retries 3``,
+    or with the Sim3 guard, reruns only the rows where a run crashed.
     """
     done = load_row(seq_dir, options.settings_for(spec))
     if done is not None:
         return done
-    for fewer in range(options.retries):  # one row.json: at most one of these matches
-        done = load_row(seq_dir, replace(options, retries=fewer).settings_for(spec))
+    for settings in _same_unless_crashed(options, spec):  # one row.json: at most one matches
+        done = load_row(seq_dir, settings)
         if done is not None:
             return None if done.crash else done
     return None
@@ -505,6 +550,7 @@ def run_sweep(options: SweepOptions) -> SweepResult:
             raise ParameterError(f'--slam orbslam3: {why}')
         vocabulary = resolve_vocabulary(
             options.vocabulary, progress=lambda m: print(f'{PROG}: {m}', file=sys.stderr))
+        options = with_available_guard(options)
     rows: list[SweepRow] = []
     bar = tqdm(options.specs, desc='sweep', unit='seq', disable=not options.progress)
     for spec in bar:
@@ -588,6 +634,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--no-loop-closing', dest='loop_closing', action='store_false',
                    help='--slam orbslam3: switch its loop closing off (loopClosing: 0): no '
                    'false loops and none of the upstream SO3::exp aborts, but no loop check')
+    p.add_argument('--no-sim3-guard', dest='sim3_guard', action='store_false',
+                   help='--slam orbslam3: run it without the guard that skips the degenerate '
+                   'Sim3 samples upstream aborts on (SO3::exp failed, ORB_SLAM3 #608)')
     p.add_argument('--runs', type=int, default=1, metavar='N',
                    help='--slam orbslam3: runs per sequence, the row is the median one '
                    '(ORB-SLAM3 is not deterministic; the issue asks for 3)')
@@ -644,7 +693,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             rate=args.rate, vo_params=args.vo_params, overwrite=args.overwrite,
             progress=not args.no_progress, vocabulary=args.vocabulary,
             frame_timeout_s=args.frame_timeout, runs=args.runs, baseline=args.baseline,
-            resume=args.resume, loop_closing=args.loop_closing,
+            resume=args.resume, loop_closing=args.loop_closing, sim3_guard=args.sim3_guard,
             discard_generated=args.discard_generated, retries=args.retries)
         result = run_sweep(options)
     except VslamWeatherError as err:

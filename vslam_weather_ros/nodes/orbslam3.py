@@ -63,6 +63,7 @@ class Orbslam3NodeConfig:
     frame_timeout_s: float = 60.0
     log_path: str = ''
     loop_closing: bool = True
+    sim3_guard: bool = True
 
     def __post_init__(self) -> None:
         if min(self.max_pending, self.depth, self.queue_size) < 1:
@@ -89,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='a frame unanswered this long is a hang (default 60)')
     p.add_argument('--no-loop-closing', dest='loop_closing', action='store_false',
                    help="switch ORB-SLAM3's loop closing off (loopClosing: 0)")
+    p.add_argument('--no-sim3-guard', dest='sim3_guard', action='store_false',
+                   help='run ORB-SLAM3 without the guard that skips the degenerate Sim3 samples '
+                   'it aborts on (SO3::exp failed, upstream ORB_SLAM3 #608)')
     off = p.add_argument_group('offline mode', 'run a native sequence without DDS')
     src = off.add_mutually_exclusive_group()
     src.add_argument('--path', metavar='DIR', help='native sequence folder')
@@ -185,7 +189,7 @@ def run_offline(args: argparse.Namespace) -> int:
         run, rig = run_sequence(path, vocab, max_frames=args.max_frames,
                                 log_path=args.log_path or None,
                                 frame_timeout_s=args.frame_timeout_s or 60.0,
-                                loop_closing=args.loop_closing)
+                                loop_closing=args.loop_closing, sim3_guard=args.sim3_guard)
         traj = run.trajectory(rig)
         if args.tum_path and traj is not None:
             write_tum(args.tum_path, traj)
@@ -313,7 +317,8 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
             self._proc = Orbslam3Process(self.vocabulary, rig, 30.0, wait=False,
                                          log_path=self.config.log_path or None,
                                          frame_timeout_s=self.config.frame_timeout_s,
-                                         loop_closing=self.config.loop_closing)
+                                         loop_closing=self.config.loop_closing,
+                                         sim3_guard=self.config.sim3_guard)
             try:
                 self._proc.wait_ready()
             except ChildFailure as failure:

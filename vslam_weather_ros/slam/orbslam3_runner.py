@@ -122,12 +122,16 @@ class Orbslam3Process:
         loop_closing: ``False`` switches ORB-SLAM3's loop closing thread off (``loopClosing:
             0``): the upstream abort ``SO3::exp failed! omega: -nan`` came from it (urban_rain_100,
             900 frames: 3 of 3 runs aborted at frames 356-460 with it, 3 of 3 finished without).
+        sim3_guard: preload :mod:`.sim3_guard` into the child, which turns that abort (a
+            degenerate RANSAC sample in loop detection) into a skipped sample.  Without a C
+            compiler to build it the child runs unguarded, said once on stderr;
+            :attr:`guarded` tells which.
     """
 
     def __init__(self, vocabulary: Path | str, rig: StereoRig, rate_hz: float, *,
                  log_path: Path | str | None = None, start_timeout_s: float = 300.0,
                  frame_timeout_s: float = 60.0, wait: bool = True,
-                 loop_closing: bool = True) -> None:
+                 loop_closing: bool = True, sim3_guard: bool = True) -> None:
         from multiprocessing.connection import Connection
 
         from vslam_weather_ros.formats.euroc import orbslam3_settings
@@ -148,7 +152,10 @@ class Orbslam3Process:
                '--fd', str(theirs.fileno()), '--vocabulary', str(vocabulary),
                '--settings', str(self.settings_path), '--log', str(self.log_path),
                '--parent', str(os.getpid())]
-        self.proc = subprocess.Popen(cmd, pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+        env = self._guarded_env() if sim3_guard else None
+        self.guarded = env is not None
+        self.proc = subprocess.Popen(cmd, pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
+                                     env=env)
         theirs.close()
         self._conn = Connection(ours.detach())
         self.frames_sent = 0
@@ -157,6 +164,16 @@ class Orbslam3Process:
         self.info: dict = {}
         if wait:
             self.wait_ready(start_timeout_s)
+
+    @staticmethod
+    def _guarded_env() -> dict[str, str] | None:
+        from vslam_weather_ros.slam.sim3_guard import build_guard, preload_env
+
+        build = build_guard()
+        if build.path is None:
+            _say_once(f'ORB-SLAM3 runs without the Sim3 abort guard: {build.reason}')
+            return None
+        return preload_env(build.path)
 
     def wait_ready(self, timeout_s: float = 300.0) -> None:
         """Wait until ORB-SLAM3 has loaded the vocabulary; ChildFailure if it does not."""
@@ -268,15 +285,30 @@ class Orbslam3Process:
         self._tmp.cleanup()
 
 
+_said: set[str] = set()
+
+
+def _say_once(message: str) -> None:
+    if message not in _said:
+        _said.add(message)
+        print(f'warning: {message}', file=sys.stderr, flush=True)
+
+
 def log_events(path: Path) -> dict[str, int]:
-    """Map events ORB-SLAM3 printed: new maps (after the first), loops/merges, resets."""
+    """Map events ORB-SLAM3 printed: new maps (after the first), loops/merges, resets.
+
+    Also the degenerate Sim3 samples the guard skipped (``sim3_rescues``): each one would have
+    ended an unguarded run.
+    """
+    from vslam_weather_ros.slam.sim3_guard import RESCUE_LINE
+
     try:
         text = path.read_text(errors='replace')
     except OSError:
-        return {'new_maps': 0, 'loops': 0, 'resets': 0}
+        return {'new_maps': 0, 'loops': 0, 'resets': 0, 'sim3_rescues': 0}
     return {'new_maps': max(0, text.count(NEW_MAP_LINE) - 1),
             'loops': sum(text.count(line) for line in LOOP_LINES),
-            'resets': text.count(RESET_LINE)}
+            'resets': text.count(RESET_LINE), 'sim3_rescues': text.count(RESCUE_LINE)}
 
 
 # --------------------------------------------------------------------------- offline runs
@@ -294,6 +326,7 @@ class Orbslam3Run:
     failure: ChildFailure | None = None
     events: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
+    guarded: bool = False  # the Sim3 abort guard was preloaded (:mod:`.sim3_guard`)
 
     @property
     def frames(self) -> int:
@@ -352,7 +385,7 @@ class Orbslam3Run:
             'crash': str(self.failure) if self.failure else '',
             'crash_frame': self.failure.frame if self.failure else None,
             'final_trajectory': self.final_T_cw is not None, **self.events,
-            'wall_s': self.wall_s}
+            'sim3_guard': self.guarded, 'wall_s': self.wall_s}
 
     def summary(self) -> str:
         ev = self.events
@@ -393,8 +426,8 @@ Observer = Callable[[Orbslam3Process, FrameReply], None]
 
 def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | None = None,
                  log_path: Path | str | None = None, frame_timeout_s: float = 60.0,
-                 observer: Observer | None = None,
-                 loop_closing: bool = True) -> tuple[Orbslam3Run, StereoRig]:
+                 observer: Observer | None = None, loop_closing: bool = True,
+                 sim3_guard: bool = True) -> tuple[Orbslam3Run, StereoRig]:
     """ORB-SLAM3 over a native sequence folder; its crashes and hangs are in the result.
 
     Raises:
@@ -413,8 +446,10 @@ def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | 
     with pipe_errors_not_fatal():  # a dead child: EPIPE, not our silent death
         try:
             proc = Orbslam3Process(vocabulary, seq.rig, rate_hz, log_path=log,
-                                   frame_timeout_s=frame_timeout_s, loop_closing=loop_closing)
+                                   frame_timeout_s=frame_timeout_s, loop_closing=loop_closing,
+                                   sim3_guard=sim3_guard)
             log = proc.log_path
+            run.guarded = proc.guarded
             for i in range(count):
                 left, right = seq.read_images(i)
                 reply = proc.track(i, int(stamps[i]), to_gray(left), to_gray(right))

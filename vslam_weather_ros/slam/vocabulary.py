@@ -34,6 +34,7 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from vslam_weather_ros.errors import ParameterError
+from vslam_weather_ros.paths import cache_root
 from vslam_weather_ros.sim.code_digest import world_code_digest
 
 #: Bumped whenever training or the file layout changes (part of the cache key).
@@ -92,8 +93,7 @@ class VocabularyParams:
 
 def cache_dir() -> Path:
     """``$XDG_CACHE_HOME/vslam_weather_ros/vocabulary`` (``~/.cache/...``)."""
-    xdg = os.environ.get('XDG_CACHE_HOME') or str(Path.home() / '.cache')
-    return Path(xdg) / 'vslam_weather_ros' / 'vocabulary'
+    return cache_root('vocabulary')
 
 
 # --------------------------------------------------------------------------- Hamming maths

@@ -274,9 +274,14 @@ def test_retries_start_runs_only_while_too_few_have_finished(
         return None, next(results)
 
     monkeypatch.setattr(sweep, 'run_orbslam3', one_run)
+    for earlier in ('run0', 'run7', 'runs_note'):  # a replaced row's attempts; not an attempt
+        (tmp_path / earlier).mkdir()
+        (tmp_path / earlier / 'orbslam3.log').write_text('from the row this one replaces')
     options = sweep.SweepOptions(specs=(), out=tmp_path, slam='orbslam3', runs=3, retries=5)
     _, stats = sweep.run_orbslam3_median(tmp_path, tmp_path, tmp_path, options, None)
     assert started == ['run0', 'run1', 'run2', 'run3', 'run4']  # stopped at 3 finished
+    assert not (tmp_path / 'run7').exists() and not (tmp_path / 'run0' / 'orbslam3.log').exists()
+    assert (tmp_path / 'runs_note' / 'orbslam3.log').exists()
     assert stats['crashes'] == 2 and stats['runs_wanted'] == 3 and stats['median_run'] in (1, 2, 4)
     note, fields = sweep._orbslam3_row_fields(dict(stats, lost=0))
     assert 'median of 3 runs (lost / lost / lost / lost / lost m' in note, note

@@ -271,6 +271,7 @@ def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: Sw
     """
     if options.runs == 1 and options.retries == 0:
         return run_orbslam3(path, seq_dir, vocabulary, options)
+    remove_earlier_runs(seq_dir)
     outcomes = []
     finished = 0
     while finished < options.runs and len(outcomes) < options.runs + options.retries:
@@ -292,6 +293,18 @@ def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: Sw
     stats = dict(stats, runs=metrics, crashes=sum(crashed), median_run=median,
                  runs_wanted=options.runs)
     return est, stats
+
+
+def remove_earlier_runs(seq_dir: Path) -> None:
+    """Remove the ``run<k>/`` folders a row being rerun left, before its first attempt.
+
+    They belong to the row this one replaces (or to attempts a kill cut short): a rerun with
+    fewer attempts would leave them beside its own, and a reader of the folder would mix the
+    two (urban_dust_50, 2026-12-21: run0-run5 of the 400 m sweep under the 600 m row).
+    """
+    for old in sorted(seq_dir.glob('run[0-9]*')):
+        if old.is_dir() and old.name[3:].isdigit():
+            shutil.rmtree(old)
 
 
 def median_of_attempts(metrics: Sequence[float | None], crashed: Sequence[bool],

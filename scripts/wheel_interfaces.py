@@ -212,6 +212,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--check', action='store_true',
                         help='exit 0 when tf2_msgs imports, 3 when it must be built')
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1)
+    parser.add_argument('--package', type=Path, action='append', default=[], metavar='SRC',
+                        help='also build this interface package source folder (e.g. '
+                        "rcl_interfaces' composition_interfaces, for launch_ros), unless its "
+                        'module imports already; repeatable')
     args = parser.parse_args(argv)
     prefix = args.prefix.resolve()
     python = prefix / 'bin' / 'python'
@@ -221,7 +225,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.check:
         return 0 if importable('tf2_msgs.msg', python) else 3
-    if importable('tf2_msgs.msg', python):
+    extra = [src.resolve() for src in args.package if not importable(src.resolve().name, python)]
+    for src in extra:
+        if not (src / 'package.xml').is_file():
+            raise SystemExit(f'wheel_interfaces: error: --package {src}: no package.xml there')
+    if importable('tf2_msgs.msg', python) and not extra:
         log('tf2_msgs importable: nothing to build')
         return 0
     started = time.monotonic()
@@ -234,14 +242,17 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     # Never let the project's colcon crawl (base path = the checkout) find this package.
     (work / 'COLCON_IGNORE').touch()
-    source = work / 'src' / 'tf2_msgs'
-    write_tf2_msgs_source(source)
-    log(f'building tf2_msgs into {prefix}')
-    build_interface_package(source, work / 'build' / 'tf2_msgs', prefix, python, args.jobs)
+    sources = list(extra)
     if not importable('tf2_msgs.msg', python):
-        raise SystemExit('wheel_interfaces: error: tf2_msgs built and installed but '
-                         f'`import tf2_msgs.msg` still fails with {python}')
-    log(f'tf2_msgs ready ({time.monotonic() - started:.0f} s)')
+        sources.insert(0, work / 'src' / 'tf2_msgs')
+        write_tf2_msgs_source(sources[0])
+    for source in sources:
+        log(f'building {source.name} into {prefix}')
+        build_interface_package(source, work / 'build' / source.name, prefix, python, args.jobs)
+        if not importable(source.name, python):
+            raise SystemExit(f'wheel_interfaces: error: {source.name} built and installed but '
+                             f'`import {source.name}` still fails with {python}')
+        log(f'{source.name} ready ({time.monotonic() - started:.0f} s)')
     return 0
 
 

@@ -8,9 +8,9 @@ tests run them for real.
 Where the tools come from, in order:
 
 1. ``VSLAM_ROS2_TOOLS``: a bash script to source (or a folder holding ``activate``) that puts
-   ``ros2`` on ``PATH``, e.g. a venv outside the checkout with ros2cli and launch built from their
-   jazzy sources (``export VSLAM_ROS2_TOOLS=/path/to/rostools/activate``).  Set but unusable is a
-   test *failure*, not a skip: somebody asked for the tools.
+   ``ros2`` on ``PATH``, e.g. the venv ``scripts/ros2_tools DIR`` builds outside the checkout
+   with ros2cli and launch from their jazzy sources (``export VSLAM_ROS2_TOOLS=DIR/activate``).
+   Set but unusable is a test *failure*, not a skip: somebody asked for the tools.
 2. ``ros2`` already on ``PATH`` (a real Jazzy install, ``source /opt/ros/jazzy/setup.bash``;
    ``scripts/env.sh`` sources it when present).
 
@@ -143,8 +143,8 @@ def _find() -> Ros2Tools | ToolsUnavailable:
         ros2 = shutil.which('ros2', path=env.get('PATH', ''))
         if ros2 is None:
             where = f'after sourcing {ENV_TOOLS}={configured}' if configured else (
-                f'on PATH and {ENV_TOOLS} is unset (source /opt/ros/jazzy/setup.bash, or point '
-                f'{ENV_TOOLS} at an activate script that puts ros2 on PATH)')
+                f'on PATH and {ENV_TOOLS} is unset (source /opt/ros/jazzy/setup.bash, or build '
+                f'them with scripts/ros2_tools DIR and export {ENV_TOOLS}=DIR/activate)')
             raise ToolsUnavailable(f'no `ros2` {where}', explicit=bool(configured))
         _probe(ros2, env, explicit=bool(configured))
     except ToolsUnavailable as err:

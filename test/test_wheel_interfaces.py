@@ -61,6 +61,20 @@ def test_fix_refuses_a_build_path_it_cannot_map(tmp_path: Path,
     assert export.read_text() == original  # nothing half-written
 
 
+def test_an_extra_package_without_package_xml_is_refused_before_any_build(
+        tmp_path: Path, wheel_interfaces: ModuleType) -> None:
+    """``--package`` (scripts/ros2_tools builds composition_interfaces with it): a wrong
+    folder is one clear error, before pip or CMake run."""
+    import sys
+
+    src = tmp_path / 'composition_interfaces_typo'
+    src.mkdir()
+    with pytest.raises(SystemExit, match='no package.xml there'):
+        wheel_interfaces.main(['--prefix', sys.prefix, '--work', str(tmp_path / 'w'),
+                               '--package', str(src)])
+    assert not (tmp_path / 'w').exists()
+
+
 def test_generated_source_is_the_tfmessage_definition(tmp_path: Path,
                                                       wheel_interfaces: ModuleType) -> None:
     wheel_interfaces.write_tf2_msgs_source(tmp_path / 'tf2_msgs')
@@ -112,3 +126,26 @@ def test_tf2_msgs_loads_under_the_bootstrap_guard_of_another_venv(tmp_path: Path
     res = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 0 and res.stdout.strip() == 'True', res.stderr[-1500:]
+
+
+def test_ros2_tools_refuses_an_existing_folder_and_bad_arguments(tmp_path: Path) -> None:
+    """``scripts/ros2_tools`` (the real ros2 CLI for a wheels install; needs GitHub or mirrors,
+    so CI runs only its refusals): it never builds into a folder that exists."""
+    import subprocess
+
+    script = str(ROOT / 'scripts' / 'ros2_tools')
+    kept = tmp_path / 'tools'
+    kept.mkdir()
+    (kept / 'mine.txt').write_text('user data')
+    for args, message in ((['--help'], None), ([str(kept)], 'exists; choose a new folder'),
+                          ([], 'usage: scripts/ros2_tools DIR'),
+                          (['--frobnicate', str(tmp_path / 'x')], 'unknown option --frobnicate'),
+                          ([str(tmp_path / 'y'), '--mirrors', str(tmp_path / 'none')],
+                           'no such folder')):
+        res = subprocess.run(['bash', script, *args], capture_output=True, text=True, timeout=30)
+        if message is None:
+            assert res.returncode == 0 and 'ros2_tools DIR' in res.stdout, res
+        else:
+            assert res.returncode == 2 and message in res.stderr, (args, res.stderr)
+    assert [p.name for p in kept.iterdir()] == ['mine.txt']
+    assert not (tmp_path / 'x').exists() and not (tmp_path / 'y').exists()

@@ -121,3 +121,14 @@ def test_rescues_are_counted_from_the_log(tmp_path: Path) -> None:
                    'Loop detected!\n'
                    f'{sim3_guard.RESCUE_LINE}: degenerate sample (spread 0 m / 47.2 m) skipped\n')
     assert log_events(log) == {'new_maps': 0, 'loops': 1, 'resets': 0, 'sim3_rescues': 2}
+
+
+@needs_cc
+def test_any_other_abort_is_still_an_abort_with_its_call_stack(guard: Path) -> None:
+    """The guard replaces abort() for the whole child: outside ComputeSim3 it must end the
+    process as before (SIGABRT, which the runner reports as a crash) and say where from."""
+    res = subprocess.run([sys.executable, '-c', 'import os; os.abort()'], capture_output=True,
+                         text=True, env=sim3_guard.preload_env(guard), timeout=60)
+    assert res.returncode == -signal.SIGABRT, (res.returncode, res.stderr)
+    assert '[sim3_guard] abort outside ComputeSim3, called from:' in res.stderr
+    assert 'abort' in res.stderr.split('called from:', 1)[1]

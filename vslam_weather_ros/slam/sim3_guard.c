@@ -44,6 +44,13 @@ typedef void (*abort_fn)(void) __attribute__((noreturn));
 
 static __thread sigjmp_buf *inside_compute_sim3;
 
+/* backtrace() loads libgcc_s (and allocates) on first use: do that now, so a later abort from
+ * inside malloc (heap corruption) cannot deadlock on the allocator's lock in our handler. */
+__attribute__((constructor)) static void load_unwinder(void) {
+    void *frame[1];
+    backtrace(frame, 1);
+}
+
 void abort(void) {
     sigjmp_buf *back = inside_compute_sim3;
     if (back) {

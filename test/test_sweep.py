@@ -347,6 +347,32 @@ def test_resume_with_the_sim3_guard_reruns_only_rows_where_a_run_crashed(
     assert kept(spec.id, guarded) and not kept(spec.id, unguarded)
 
 
+def test_report_only_writes_the_saved_rows_and_names_what_made_one_stale(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A table of rows from several sittings, read before the stale ones are rerun (the
+    whole-route rows before and after the Sim3 guard, 2026-12-21): nothing is generated."""
+    from vslam_weather_ros.evaluation.row_store import save_row
+
+    options = sweep.SweepOptions(specs=tuple(parse_sequence_id(i) for i in (
+        'urban_default', 'urban_rain_100', 'urban_fog_50')), out=tmp_path, slam='orbslam3',
+        runs=3, retries=3, data_root=str(tmp_path / 'no-data'), report_only=True)
+    current, old = options.specs[0], options.specs[1]
+    for spec, settings, crash in ((current, options.settings_for(current), ''),
+                                  (old, replace(options, sim3_guard=False).settings_for(old),
+                                   'ORB-SLAM3 crash (SIGABRT) at frame 645')):
+        (tmp_path / spec.id).mkdir()
+        save_row(tmp_path / spec.id, SweepRow(spec.id, 0.5, frames=9, note='n', crash=crash),
+                 settings)
+    result = sweep.run_sweep(options)
+    assert [r.sequence_id for r in result.rows] == ['urban_default', 'urban_rain_100']
+    assert result.rows[0].note == 'n'
+    assert result.rows[1].note == 'n; stale: sim3_guard False -> True', result.rows[1].note
+    assert 'urban_fog_50: no row' in capsys.readouterr().err
+    assert not (tmp_path / 'no-data').exists()
+    summary = json.loads(result.files['json'].read_text())
+    assert [r['sequence_id'] for r in summary['rows']] == ['urban_default', 'urban_rain_100']
+
+
 def test_sweep_without_a_compiler_records_an_unguarded_row(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
         ) -> None:

@@ -41,7 +41,8 @@ from vslam_weather_ros.errors import (
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
 from vslam_weather_ros.evaluation.pattern import other_runs_crashed
 from vslam_weather_ros.evaluation.report import atomic_write_text, json_safe, write_report
-from vslam_weather_ros.evaluation.row_store import load_row, save_row
+from vslam_weather_ros.evaluation.row_store import (load_row, load_saved, save_row,
+                                                    settings_changes)
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
 from vslam_weather_ros.evaluation.trajectory import (
     read_bag, read_native_ground_truth, Trajectory, write_tum)
@@ -80,6 +81,7 @@ class SweepOptions:
     resume: bool = False
     discard_generated: bool = False
     retries: int = 0
+    report_only: bool = False
 
     @property
     def row_settings(self) -> dict:
@@ -543,7 +545,7 @@ def kept_row(seq_dir: Path, spec: SequenceSpec, options: SweepOptions) -> SweepR
 def run_sweep(options: SweepOptions) -> SweepResult:
     out = options.out
     existing = [out / name for name in REPORT_FILES if (out / name).exists()]
-    if existing and not (options.overwrite or options.resume):
+    if existing and not (options.overwrite or options.resume or options.report_only):
         raise EvaluationError(f'{existing[0]} exists; choose another --out, pass --overwrite, '
                               'or --resume to keep the finished sequences')
     try:
@@ -554,6 +556,8 @@ def run_sweep(options: SweepOptions) -> SweepResult:
     from tqdm import tqdm
 
     vocabulary = None
+    if options.report_only:
+        return write_sweep_report(reported_rows(options), options)
     if options.slam == 'orbslam3':
         from vslam_weather_ros.slam.orbslam3_runner import orbslam3_available
         from vslam_weather_ros.slam.vocabulary import resolve_vocabulary
@@ -604,6 +608,35 @@ def run_sweep(options: SweepOptions) -> SweepResult:
             r = rows[-1]
             tqdm.write(f'{spec.id}: {r.cell()} m (coverage {100 * r.coverage:.0f} %, '
                        f'{r.path_m:.1f} m)')
+    return write_sweep_report(rows, options)
+
+
+def reported_rows(options: SweepOptions) -> list[SweepRow]:
+    """``--report-only``: the saved rows of ``options.specs``, running nothing.
+
+    A row ``--resume`` would keep is reported as it is; one made under other settings is
+    reported with a note naming what differs (``stale: sim3_guard unset -> True``), so a
+    table of rows from several sittings can be read before the stale ones are rerun.  An id
+    without a row is left out and said on stderr.
+    """
+    rows: list[SweepRow] = []
+    for spec in options.specs:
+        seq_dir = options.out / spec.id
+        done = kept_row(seq_dir, spec, options)
+        if done is None and (saved := load_saved(seq_dir)) is not None:
+            stale = 'stale: ' + ', '.join(settings_changes(saved[1], options.settings_for(spec)))
+            done = replace(saved[0], note='; '.join(n for n in (saved[0].note, stale) if n))
+        if done is None:
+            print(f'{PROG}: {spec.id}: no row in {seq_dir} (left out of the report)',
+                  file=sys.stderr)
+            continue
+        rows.append(done)
+    return rows
+
+
+def write_sweep_report(rows: list[SweepRow], options: SweepOptions) -> SweepResult:
+    """The sweep's report files from its rows: markdown, CSV, chart and JSON."""
+    out = options.out
     slam_name = {'builtin': 'baseline stereo VO', 'orbslam3': 'ORB-SLAM3 stereo'}.get(
         options.slam, options.slam)
     loops_off = options.slam == 'orbslam3' and not options.loop_closing
@@ -675,6 +708,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--vo-params', default=None, metavar='YAML',
                    help='stereo_vo.yaml-style parameters for the builtin VO')
     p.add_argument('--overwrite', action='store_true', help='replace an existing report')
+    p.add_argument('--report-only', action='store_true',
+                   help='write the report from the rows saved under --out and run nothing; '
+                   'rows made under other settings are listed with what differs')
     p.add_argument('--resume', action='store_true',
                    help='keep the sequences already finished in --out under the same settings '
                    '(their row.json) and run only the rest; the report is rewritten')
@@ -707,6 +743,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=not args.no_progress, vocabulary=args.vocabulary,
             frame_timeout_s=args.frame_timeout, runs=args.runs, baseline=args.baseline,
             resume=args.resume, loop_closing=args.loop_closing, sim3_guard=args.sim3_guard,
+            report_only=args.report_only,
             discard_generated=args.discard_generated, retries=args.retries)
         result = run_sweep(options)
     except VslamWeatherError as err:

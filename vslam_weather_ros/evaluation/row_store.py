@@ -28,17 +28,32 @@ def save_row(seq_dir: Path, row: SweepRow, settings: Mapping[str, Any]) -> Path:
     return path
 
 
-def load_row(seq_dir: Path, settings: Mapping[str, Any]) -> SweepRow | None:
-    """The row saved in ``seq_dir`` under exactly ``settings``, else None (rerun it)."""
+def load_saved(seq_dir: Path) -> tuple[SweepRow, dict[str, Any]] | None:
+    """The row saved in ``seq_dir`` and the settings it was made under, whatever they are."""
     path = seq_dir / ROW_FILE
     try:
         payload = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    if not isinstance(payload, dict) or payload.get('settings') != json_safe(dict(settings)):
+    if not isinstance(payload, dict) or not isinstance(payload.get('settings'), dict):
         return None
     values = payload.get('row')
     names = {f.name for f in fields(SweepRow)}
     if not isinstance(values, dict) or set(values) != names:
         return None
-    return SweepRow(**values)
+    return SweepRow(**values), payload['settings']
+
+
+def load_row(seq_dir: Path, settings: Mapping[str, Any]) -> SweepRow | None:
+    """The row saved in ``seq_dir`` under exactly ``settings``, else None (rerun it)."""
+    saved = load_saved(seq_dir)
+    if saved is None or saved[1] != json_safe(dict(settings)):
+        return None
+    return saved[0]
+
+
+def settings_changes(saved: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
+    """``name saved -> wanted`` for each setting that differs (``unset`` where one lacks it)."""
+    wanted = json_safe(dict(wanted))
+    return [f'{name} {saved.get(name, "unset")} -> {wanted.get(name, "unset")}'
+            for name in sorted(set(saved) | set(wanted)) if saved.get(name) != wanted.get(name)]

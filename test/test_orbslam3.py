@@ -451,9 +451,14 @@ def test_node_publishes_odometry_over_dds(small_vocabulary: Path, sequence: Path
         deadline = time.monotonic() + 120
         while player.poll() is None and time.monotonic() < deadline:
             rclpy.spin_once(listener, timeout_sec=0.1)
-        settle = time.monotonic() + 5
-        while time.monotonic() < settle:
+        # The node queues what ORB-SLAM3 has not tracked yet (its start-up alone took 13 s on
+        # two loaded cores): wait while poses still come, not a fixed time.
+        last, quiet_since, deadline = -1, time.monotonic(), time.monotonic() + 240
+        while len(got) < FRAMES and time.monotonic() < deadline and \
+                time.monotonic() - quiet_since < 20:
             rclpy.spin_once(listener, timeout_sec=0.1)
+            if len(got) != last:
+                last, quiet_since = len(got), time.monotonic()
         assert player.returncode == 0, player.communicate()[0]
     finally:
         if player is not None and player.poll() is None:
@@ -472,6 +477,7 @@ def test_node_publishes_odometry_over_dds(small_vocabulary: Path, sequence: Path
     # Every frame reached ORB-SLAM3 (none dropped while it was busy), and a pose for nearly all.
     assert f'orbslam3 done: {FRAMES} pairs tracked' in log, log[-3000:]
     assert ', 0 pairs dropped ' in log and ', 0 unpaired images dropped' in log, log[-3000:]
+    assert ' the Sim3 abort guard' in log and ' degenerate Sim3 samples skipped' in log
     assert len(got) >= 0.9 * FRAMES, (len(got), log[-3000:])
     assert got[0].header.frame_id == 'map' and got[0].child_frame_id == 'base_link'
     xs = [m.pose.pose.position.x for m in got]

@@ -325,8 +325,10 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
                 if not self._stopping.is_set():
                     self._fail(failure, 'ORB-SLAM3 did not start')
                 return False
+            guard = 'with' if self._proc.guarded else 'without'
             self.get_logger().info(f'ORB-SLAM3 started (pid {self._proc.pid}) for '
-                                   f'{rig.width}x{rig.height}, baseline {rig.baseline_m:g} m')
+                                   f'{rig.width}x{rig.height}, baseline {rig.baseline_m:g} m, '
+                                   f'{guard} the Sim3 abort guard')
             return True
 
         def _fail(self, failure: ChildFailure, what: str) -> None:
@@ -378,7 +380,8 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
             if self._proc is not None:
                 self._proc.close(timeout_s=STOP_GRACE_S)  # reaped on every path
                 ev = self._proc.events
-                events = (f', {ev.get("new_maps", 0)} new maps, {ev.get("loops", 0)} loops')
+                events = (f', {ev.get("new_maps", 0)} new maps, {ev.get("loops", 0)} loops, '
+                          f'{ev.get("sim3_rescues", 0)} degenerate Sim3 samples skipped')
                 self._proc.cleanup()
             if self._tum is not None:
                 self._tum.close()

@@ -41,7 +41,7 @@ from vslam_weather_ros.errors import (
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
 from vslam_weather_ros.evaluation.pattern import other_runs_crashed
 from vslam_weather_ros.evaluation.report import atomic_write_text, json_safe, write_report
-from vslam_weather_ros.evaluation.row_store import (load_row, load_saved, save_row,
+from vslam_weather_ros.evaluation.row_store import (load_saved, save_row,
                                                     settings_changes)
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
 from vslam_weather_ros.evaluation.trajectory import (
@@ -532,13 +532,14 @@ def kept_row(seq_dir: Path, spec: SequenceSpec, options: SweepOptions) -> SweepR
     this sweep would have produced too, so it is kept: resuming a sweep with ``--retries 3``,
     or with the Sim3 guard, reruns only the rows where a run crashed.
     """
-    done = load_row(seq_dir, options.settings_for(spec))
-    if done is not None:
-        return done
-    for settings in _same_unless_crashed(options, spec):  # one row.json: at most one matches
-        done = load_row(seq_dir, settings)
-        if done is not None:
-            return None if done.crash else done
+    saved = load_saved(seq_dir)  # read once, compared with every acceptable settings
+    if saved is None:
+        return None
+    row, made_under = saved
+    if made_under == json_safe(options.settings_for(spec)):
+        return row
+    if any(made_under == json_safe(s) for s in _same_unless_crashed(options, spec)):
+        return None if row.crash else row
     return None
 
 

@@ -5,8 +5,9 @@ in ``Sim3Solver::ComputeSim3`` has exactly no rotation: a 0/0 that upstream fixe
 release the ``orbslam3-python`` wheel links (UZ-SLAMLab/ORB_SLAM3 #608).  Our noise-free
 renders reach it often enough to end most whole urban routes in rain or dust.  The wheel cannot
 be rebuilt here, so ``sim3_guard.c`` (next to this file) is preloaded into the ORB-SLAM3 child:
-it turns that one abort into the zero-rotation hypothesis upstream's fix gives, and leaves every
-other code path, and every run that would not abort, exactly as it was (see the C file).
+it turns that one abort into a skipped RANSAC sample (one that scores no inlier, so the solver
+draws the next, as after any poor sample), and leaves every other code path, and every run that
+would not abort, exactly as it was (see the C file).
 
 It needs a C compiler once; the library is cached under ``$XDG_CACHE_HOME/vslam_weather_ros/
 orbslam3`` by the digest of its source.  Without a compiler ORB-SLAM3 runs unguarded and the

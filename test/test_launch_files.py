@@ -4,7 +4,8 @@
 ``Node`` names an executable of setup.py, every parameter it sets is declared in that node's
 ``config/*.yaml``, every remapped name is a topic the node really uses, every
 ``LaunchConfiguration`` is declared, and included launch files exist and declare what they are
-given.  Where ``launch`` is importable (a ROS install) the descriptions are also really built.
+given.  Where the real ``launch`` exists (a ROS install, or the tools ``scripts/ros2_tools``
+builds) the descriptions are also really built.
 """
 
 from __future__ import annotations
@@ -252,15 +253,36 @@ def test_installed_share_has_launch_and_config_files() -> None:
     assert (share / 'config' / 'stereo_vo.yaml').is_file()
 
 
-@pytest.mark.skipif(importlib.util.find_spec('launch_ros') is None,
-                    reason='launch/launch_ros not installed (PyPI has no Jazzy wheels)')
-@pytest.mark.parametrize('name', REQUIRED)
-def test_really_loads_with_launch(name: str) -> None:
-    from launch import LaunchDescription
-    from launch.launch_description_sources import PythonLaunchDescriptionSource
+#: One argument of ``ros2 launch --show-args``: its quoted name, description lines, its default.
+SHOWN_ARGUMENT = re.compile(r"^    '([^']+)':\n(?: {8}.*\n)*? {8}\(default: '(.*)'\)$", re.M)
 
-    desc = PythonLaunchDescriptionSource(str(LAUNCH_DIR / name)).get_launch_description(None)
-    assert isinstance(desc, LaunchDescription)
+
+@pytest.mark.parametrize('name', REQUIRED)
+def test_really_loads_with_launch(launch_files: dict[str, LaunchFile], name: str) -> None:
+    """Built by the real ``launch``: in this process where it is importable, else by the real
+    ``ros2 launch --show-args`` (VSLAM_ROS2_TOOLS or a Jazzy install), whose argument list must
+    be the file's declarations with the same defaults."""
+    if importlib.util.find_spec('launch_ros') is not None:
+        from launch import LaunchDescription
+        from launch.launch_description_sources import PythonLaunchDescriptionSource
+
+        desc = PythonLaunchDescriptionSource(str(LAUNCH_DIR / name)).get_launch_description(None)
+        assert isinstance(desc, LaunchDescription)
+        return
+    from test.ros2_tools import run_ros2
+
+    shown = run_ros2('launch', '--show-args', str(LAUNCH_DIR / name), timeout=60)
+    assert shown.returncode == 0, f'ros2 launch --show-args {name}: {shown.stderr[-2000:]}'
+    listed = dict(SHOWN_ARGUMENT.findall(shown.stdout))
+    declared = launch_files[name].arguments
+    assert set(declared) <= set(listed), f'{name}: not listed by launch: ' \
+        f'{sorted(set(declared) - set(listed))}\n{shown.stdout}'
+    for arg, default in declared.items():
+        if isinstance(default, str) and default.startswith(f'{ROOT}/'):  # a file of our share
+            default = f'share/vslam_weather_ros/{Path(default).relative_to(ROOT)}'
+            assert listed[arg].endswith(default), f'{name}: {arg} is {listed[arg]!r} in launch'
+        elif isinstance(default, str) and default:
+            assert listed[arg] == default, f'{name}: {arg} defaults to {listed[arg]!r} in launch'
 
 
 def _calls(lf: LaunchFile, name: str) -> list[ast.Call]:

@@ -378,9 +378,11 @@ def test_sweep_scores_the_median_of_runs(small_vocabulary: Path, sequence: Path,
     runs = [json.loads((out / 'urban_default' / f'run{k}' / 'orbslam3.json').read_text())
             for k in range(3)]
     assert all(r['frames'] == 30 and r['crash'] == '' for r in runs)
+    # loops are dated and judged against the route in every run (none on 30 frames)
+    assert all(r['loop_frames'] == [] and r['false_loop_frames'] == [] for r in runs), runs
     assert 'median of 3 runs' in row['note'] and row['crash'] == '', row
     assert row['status'] == 'ok' and row['paper_metric_m'] < 0.1, row
-    assert row['ms_per_frame'] > 0 and row['loops'] == 0
+    assert row['ms_per_frame'] > 0 and row['loops'] == 0 and row['false_loops'] == 0
     assert 0 < row['baseline_vo_m'] < 0.5  # the baseline VO beside it, same 30 frames
     assert '| baseline VO (m) |' in (out / 'sweep.md').read_text()
 

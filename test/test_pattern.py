@@ -13,9 +13,9 @@ SCRIPT = Path(__file__).resolve().parent.parent / 'scripts' / 'check_table3_patt
 
 
 def _row(seq: str, err: float | None, coverage: float = 1.0, new_maps: int = 0,
-         crash: str = '') -> dict:
+         crash: str = '', false_loops: int | None = 0) -> dict:
     return {'sequence_id': seq, 'paper_metric_m': err, 'coverage': coverage,
-            'new_maps': new_maps, 'crash': crash}
+            'new_maps': new_maps, 'crash': crash, 'false_loops': false_loops}
 
 
 def paper_like() -> list[dict]:
@@ -31,7 +31,7 @@ def paper_like() -> list[dict]:
 
 def test_the_papers_pattern_passes() -> None:
     checks = check_pattern(paper_like())
-    assert [c.verdict for c in checks] == ['pass'] * 5 + ['info'] * 2, [c.line() for c in checks]
+    assert [c.verdict for c in checks] == ['pass'] * 6 + ['info'] * 2, [c.line() for c in checks]
     assert '0.67x (paper 0.62x)' in checks[-2].detail
 
 
@@ -48,6 +48,16 @@ def test_each_departure_fails_its_check() -> None:
     assert checks['terrain dust 25/50 tracked, 75/100 lost'].detail == (
         'dust_25 tracked, dust_50 aborted, dust_75 lost, dust_100 lost')
     assert 'new maps 1)' in checks['urban tracked, <= 2.5x urban_default'].detail
+
+
+def test_a_loop_closed_mid_route_fails_and_undated_rows_cannot_pass() -> None:
+    rows = {r['sequence_id']: r for r in paper_like()}
+    rows['urban_fog_100'] = _row('urban_fog_100', 2.2, false_loops=1)
+    check = {c.name: c for c in check_pattern(list(rows.values()))}['no loop closed mid-route']
+    assert check.verdict == 'fail' and 'false loops: urban_fog_100 (1)' in check.detail, check
+    rows['urban_fog_100'] = _row('urban_fog_100', 2.2, false_loops=None)  # a row before dating
+    check = {c.name: c for c in check_pattern(list(rows.values()))}['no loop closed mid-route']
+    assert check.verdict == 'info' and '1 rows undated' in check.detail, check
 
 
 def test_an_aborted_row_counts_as_lost_and_says_so() -> None:
@@ -67,7 +77,7 @@ def test_script_reports_missing_rows_and_exit_code(tmp_path: Path) -> None:
     (tmp_path / 'sweep.json').write_text(json.dumps({'rows': paper_like()}))
     ok = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path)], capture_output=True,
                         text=True, timeout=60)
-    assert ok.returncode == 0 and ok.stdout.count('PASS') == 5, ok.stdout + ok.stderr
+    assert ok.returncode == 0 and ok.stdout.count('PASS') == 6, ok.stdout + ok.stderr
     (tmp_path / 'sweep.json').write_text(json.dumps({'rows': paper_like()[:3]}))
     bad = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'sweep.json')],
                          capture_output=True, text=True, timeout=60)
@@ -81,7 +91,7 @@ def test_script_joins_sweeps_that_split_the_catalog(tmp_path: Path) -> None:
         (tmp_path / name / 'sweep.json').write_text(json.dumps({'rows': part}))
     ok = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'a'), str(tmp_path / 'b')],
                         capture_output=True, text=True, timeout=60)
-    assert ok.returncode == 0 and ok.stdout.count('PASS') == 5, ok.stdout + ok.stderr
+    assert ok.returncode == 0 and ok.stdout.count('PASS') == 6, ok.stdout + ok.stderr
     twice = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / 'a'),
                             str(tmp_path / 'a')], capture_output=True, text=True, timeout=60)
     assert twice.returncode == 1 and 'urban_default is also in' in twice.stderr, twice.stderr

@@ -313,6 +313,24 @@ def test_resume_with_retries_reruns_only_rows_where_a_run_crashed(tmp_path: Path
     assert kept(fine, replace(retrying, runs=5)) is None  # other settings still rerun
 
 
+def test_rows_saved_before_a_new_row_field_still_load(tmp_path: Path) -> None:
+    """A row field added later (``false_loops``) must not make every saved row a rerun."""
+    from vslam_weather_ros.evaluation.row_store import load_saved, save_row
+
+    path = save_row(tmp_path, SweepRow('urban_default', 0.5, frames=9, loops=1), {'runs': 3})
+    payload = json.loads(path.read_text())
+    del payload['row']['false_loops']  # as written before the field existed
+    path.write_text(json.dumps(payload))
+    row, settings = load_saved(tmp_path)
+    assert row.loops == 1 and row.false_loops is None and settings == {'runs': 3}
+    payload['row']['no_such_field'] = 1  # a row from other code: not ours to guess
+    path.write_text(json.dumps(payload))
+    assert load_saved(tmp_path) is None
+    del payload['row']['no_such_field'], payload['row']['paper_metric_m']  # required field
+    path.write_text(json.dumps(payload))
+    assert load_saved(tmp_path) is None
+
+
 def test_resume_with_the_sim3_guard_reruns_only_rows_where_a_run_crashed(
         tmp_path: Path) -> None:
     """The guard acts only where an unguarded run aborts: a row from before it (no

@@ -41,6 +41,7 @@ from vslam_weather_ros.errors import (
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
 from vslam_weather_ros.evaluation.pattern import other_runs_crashed
 from vslam_weather_ros.evaluation.report import atomic_write_text, json_safe, write_report
+from vslam_weather_ros.evaluation.revisits import false_loops
 from vslam_weather_ros.evaluation.row_store import (load_saved, save_row,
                                                     settings_changes)
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
@@ -221,7 +222,9 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
 
     Beside the final trajectory (scored in the row) the per-frame poses as tracked go to
     ``estimate_online.txt`` with their paper metric in ``orbslam3.json``: a large final error
-    with a small online one is a (false) loop closure, not drift.
+    with a small online one is a (false) loop closure, not drift.  The stats name the frames
+    of the loop detections no revisit explains (``false_loop_frames``,
+    :mod:`~vslam_weather_ros.evaluation.revisits`).
     """
     from vslam_weather_ros.slam.orbslam3_runner import ChildFailure, run_sequence
 
@@ -237,12 +240,14 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
         atomic_write_text(work_dir / 'orbslam3.json', json.dumps(stats, indent=2) + '\n')
         return None, stats
     stats = run.stats()
+    gt = ground_truth(path, options.max_frames)
+    stats['false_loop_frames'] = false_loops(gt.positions_m, run.loop_frames)
     online = run.trajectory(rig, online=True)
     if online is not None:
         write_tum(work_dir / 'estimate_online.txt', online)
         try:
-            stats['online_paper_metric_m'] = evaluate(
-                ground_truth(path, options.max_frames), online, EvaluationConfig()).paper_error_m
+            stats['online_paper_metric_m'] = evaluate(gt, online,
+                                                      EvaluationConfig()).paper_error_m
         except EvaluationError:
             pass
     atomic_write_text(work_dir / 'orbslam3.json', json.dumps(json_safe(stats), indent=2) + '\n')
@@ -354,7 +359,7 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
     if stats.get('new_maps'):
         parts.append(f'{stats["new_maps"]} new maps')
     if stats.get('loops'):
-        parts.append(f'{stats["loops"]} loop/merge detections')
+        parts.append(f'{stats["loops"]} loop/merge detections' + _loop_detail(stats))
     if stats.get('sim3_rescues'):
         parts.append(f'{stats["sim3_rescues"]} degenerate Sim3 samples skipped (each an abort '
                      f'without the guard)')
@@ -370,7 +375,20 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
     fields = {'slam_lost_frames': stats.get('untracked', 0), 'new_maps': stats.get('new_maps', 0),
               'loops': stats.get('loops', 0), 'crash': crash,
               'ms_per_frame': stats.get('ms_per_frame')}
+    if 'false_loop_frames' in stats:  # runs before 2026-12-21 did not date their loops
+        fields['false_loops'] = len(stats['false_loop_frames'])
     return '; '.join(parts), fields
+
+
+def _loop_detail(stats: dict) -> str:
+    """`` at frames 1290, 2790 (false: 1290, no revisit)`` where the run dated its loops."""
+    frames, false = stats.get('loop_frames'), stats.get('false_loop_frames')
+    if not frames:
+        return ''
+    text = f' at frames {", ".join(map(str, frames))}'
+    if false:
+        text += f' (false: {", ".join(map(str, false))}, no earlier place near)'
+    return text
 
 
 def _executable(name: str) -> str:
@@ -654,7 +672,8 @@ def write_sweep_report(rows: list[SweepRow], options: SweepOptions) -> SweepResu
                'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
                          'paper_metric_m': r.paper_metric_m, 'coverage': r.coverage,
                          'path_m': r.path_m, 'slam_lost_frames': r.slam_lost_frames,
-                         'new_maps': r.new_maps, 'loops': r.loops, 'crash': r.crash,
+                         'new_maps': r.new_maps, 'loops': r.loops,
+                         'false_loops': r.false_loops, 'crash': r.crash,
                          'ms_per_frame': r.ms_per_frame, 'baseline_vo_m': r.baseline_vo_m,
                          'note': r.note} for r in rows]}
     atomic_write_text(files['json'], json.dumps(json_safe(summary), indent=2, allow_nan=False)

@@ -112,12 +112,30 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
         ok = s is None or (t is not None and s > t)  # lost counts as worse
         out.append(Check('terrain_snow worse than terrain_default', 'pass' if ok else 'fail',
                          f'{_fmt(s)} m vs {_fmt(t)} m (paper 17x)'))
+    out.append(_false_loop_check(rows))
     for k, paper in REPORTED.items():
         if k in by_id and 'terrain_default' in by_id:
             t = err['terrain_default']
             ratio = err[k] / t if err[k] is not None and t else None
             out.append(Check(f'{k} ratio', 'info', f'{_fmt(ratio)}x (paper {paper:.2f}x)'))
     return out
+
+
+def _false_loop_check(rows: Sequence[Mapping[str, Any]]) -> Check:
+    """No loop detected where the route does not come back (issue 9: no perceptual aliasing).
+
+    Rows made before ORB-SLAM3's loops were dated (``false_loops`` None) cannot pass it: with
+    any of them the check is ``info`` unless a dated row already fails it.
+    """
+    name = 'no loop closed mid-route'
+    dated = [r for r in rows if r.get('false_loops') is not None]
+    false = [f'{r["sequence_id"]} ({r["false_loops"]})' for r in dated if r['false_loops']]
+    undated = len(rows) - len(dated)
+    detail = (f'{len(dated) - len(false)}/{len(dated)} dated rows without one'
+              + (f'; false loops: {", ".join(false)}' if false else '')
+              + (f'; {undated} rows undated (made before loops were dated)' if undated else ''))
+    verdict = 'fail' if false else 'pass' if dated and not undated else 'info'
+    return Check(name, verdict, detail)
 
 
 def _harm(row: Mapping[str, Any], state: str) -> tuple[int, float] | None:

@@ -9,7 +9,7 @@ image size, world seed or vocabulary would make the table mix incomparable rows)
 
 from __future__ import annotations
 
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, MISSING
 import json
 from pathlib import Path
 from typing import Any, Mapping
@@ -38,10 +38,21 @@ def load_saved(seq_dir: Path) -> tuple[SweepRow, dict[str, Any]] | None:
     if not isinstance(payload, dict) or not isinstance(payload.get('settings'), dict):
         return None
     values = payload.get('row')
-    names = {f.name for f in fields(SweepRow)}
-    if not isinstance(values, dict) or set(values) != names:
+    if not isinstance(values, dict) or not _row_fields_fit(values):
         return None
     return SweepRow(**values), payload['settings']
+
+
+def _row_fields_fit(values: Mapping[str, Any]) -> bool:
+    """Every field of ``values`` is a row field and every required one is there.
+
+    A field added to :class:`SweepRow` later (with its default: unknown) leaves the rows saved
+    before readable; each whole-route ORB-SLAM3 row took ~20 min.
+    """
+    known = {f.name for f in fields(SweepRow)}
+    required = {f.name for f in fields(SweepRow)
+                if f.default is MISSING and f.default_factory is MISSING}
+    return set(values) <= known and required <= set(values)
 
 
 def load_row(seq_dir: Path, settings: Mapping[str, Any]) -> SweepRow | None:

@@ -40,8 +40,8 @@ WORLD_ORDER = ('urban', 'terrain')
 CSV_FIELDS = ('sequence_id', 'world', 'family', 'level', 'status', 'paper_metric_m',
               'final_error_m', 'drift_m_per_100m', 'ate_rmse_m', 'coverage', 'frames',
               'matched', 'lost_frames', 'path_m', 'paper_orbslam3_m', 'ratio_to_default',
-              'paper_ratio_to_default', 'slam_lost_frames', 'new_maps', 'loops', 'crash',
-              'ms_per_frame', 'baseline_vo_m', 'note')
+              'paper_ratio_to_default', 'slam_lost_frames', 'new_maps', 'loops', 'false_loops',
+              'crash', 'ms_per_frame', 'baseline_vo_m', 'note')
 
 
 @dataclass(frozen=True)
@@ -69,6 +69,9 @@ class SweepRow:
     #: ``sweep --baseline``: the baseline VO's paper metric on the same frames (None: lost or
     #: not run).
     baseline_vo_m: float | None = None
+    #: Loop detections at no revisit of the route (:mod:`.revisits`); None: not dated (other
+    #: SLAMs, ORB-SLAM3 rows before 2026-12-21).
+    false_loops: int | None = None
 
     @property
     def spec(self):  # noqa: ANN201 - catalog.SequenceSpec
@@ -123,10 +126,16 @@ def tracking_table(rows: Sequence[SweepRow]) -> list[str]:
         lines.append(f'| {r.sequence_id} | {f(r.paper_metric_m) or "lost"} | {f(mine)} | '
                      f'{paper} | {f(theirs)} | {100 * r.coverage:.1f} % | {lost} | '
                      f'{"" if r.new_maps is None else r.new_maps} | '
-                     f'{"" if r.loops is None else r.loops} | {r.crash} | '
+                     f'{_loops_cell(r)} | {r.crash} | '
                      f'{f(r.ms_per_frame, ".1f")} |'
                      + (f' {f(r.baseline_vo_m)} |' if baseline else ''))
     return lines
+
+
+def _loops_cell(row: SweepRow) -> str:
+    if row.loops is None:
+        return ''
+    return f'{row.loops}' + (f' ({row.false_loops} false)' if row.false_loops else '')
 
 
 def _level_label(family: str, level: int) -> str:
@@ -204,7 +213,8 @@ def write_csv(path: Path, rows: Sequence[SweepRow]) -> Path:
                 'paper_ratio_to_default': _opt(ratio[r.sequence_id][1]),
                 'slam_lost_frames': '' if r.slam_lost_frames is None else r.slam_lost_frames,
                 'new_maps': '' if r.new_maps is None else r.new_maps,
-                'loops': '' if r.loops is None else r.loops, 'crash': r.crash,
+                'loops': '' if r.loops is None else r.loops,
+                'false_loops': '' if r.false_loops is None else r.false_loops, 'crash': r.crash,
                 'ms_per_frame': _opt(r.ms_per_frame), 'baseline_vo_m': _opt(r.baseline_vo_m),
                 'note': r.note})
     tmp.replace(path)

@@ -1,0 +1,58 @@
+"""Which loop closures of a run could be right: the route must come back to an earlier place.
+
+A loop closure is right only where the cameras see again what they saw before.  Our routes
+come back to their start in their last frames and nowhere else, so a loop that ORB-SLAM3
+detects mid-route is place recognition taking two places that look alike for one (perceptual
+aliasing, issue 9), and its correction bends the rest of the trajectory: urban_fog_75 on
+2026-12-21 closed one after the second corner in 3 of 3 runs and ended 87 m off, 0.7 m before
+it.  Counted per row, such loops say where a world still repeats itself.
+
+The test is on the ground truth alone, and generous: a loop is *false* only when no earlier
+position of the route within :attr:`RevisitCriterion.radius_m` of the current one lies at
+least :attr:`RevisitCriterion.min_path_gap_m` of driving behind (so the overlap with the last
+seconds of driving does not count as a revisit).  Heading is ignored on purpose: a loop seen
+from the other direction is rare for forward cameras but not impossible, and calling a right
+loop false would hide the real ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RevisitCriterion:
+    """When a frame counts as revisiting an earlier place.
+
+    Attributes:
+        radius_m: an earlier position at most this far away (about the depth at which our
+            0.52 m stereo baseline still triangulates the points a loop is matched on).
+        min_path_gap_m: and at least this much driving before the current frame (straight
+            ahead, views 100 m apart share nothing in fog and little in clear air).
+    """
+
+    radius_m: float = 25.0
+    min_path_gap_m: float = 100.0
+
+
+def is_revisit(positions_m: np.ndarray, frame: int,
+               criterion: RevisitCriterion = RevisitCriterion()) -> bool:
+    """Whether ``frame`` of the (N, 3) ground-truth positions is back at an earlier place."""
+    pos = np.asarray(positions_m, dtype=float).reshape(-1, 3)
+    if not 0 <= frame < len(pos):
+        raise ValueError(f'frame {frame} outside the {len(pos)} ground-truth poses')
+    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
+    earlier = path <= path[frame] - criterion.min_path_gap_m
+    near = np.linalg.norm(pos - pos[frame], axis=1) <= criterion.radius_m
+    return bool(np.any(earlier & near))
+
+
+def false_loops(positions_m: np.ndarray, loop_frames: Sequence[int],
+                criterion: RevisitCriterion = RevisitCriterion()) -> list[int]:
+    """The frames of ``loop_frames`` that are no revisit (frames past the poses are skipped)."""
+    count = len(np.asarray(positions_m).reshape(-1, 3))
+    return [int(f) for f in loop_frames
+            if 0 <= f < count and not is_revisit(positions_m, int(f), criterion)]

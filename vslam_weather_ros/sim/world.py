@@ -80,6 +80,10 @@ SIDEWALK_PERIOD_M = 10.0
 #: the texture shifted by a whole number of slabs, so the joints stay one lattice.
 SIDEWALK_SLABS = 16
 CURB_HEIGHT_M = 0.12
+#: Street furniture: one item at most per slot this long, placed off its centre by up to
+#: :data:`STREET_JITTER_M` either way (no lattice along the street: issue 9).
+STREET_SLOT_M = 9.0
+STREET_JITTER_M = 3.5
 
 
 @dataclass
@@ -792,12 +796,21 @@ class _UrbanBuilder(_Builder):
                   material='shadow')
 
     def street_furniture(self) -> None:
-        """Parked cars, street lights, signs and street trees along the curbs."""
+        """Parked cars, street lights, signs and street trees along the curbs.
+
+        One item at most per 9 m slot, anywhere in its middle 7 m: on the slots' centres (as
+        until 2026-12-21) the trees, lights and signs of a street stood on one 9 m lattice at
+        fixed distances from the kerb, and in fog, where they are most of what the cameras
+        still see, two views of one street far apart matched as one place: ORB-SLAM3 closed a
+        false loop in 3 of 5 runs over urban_fog_75's first 1500 frames (one dated at frame
+        1437, the nearest earlier place 100 m back), and in 0 of 4 off the lattice.
+        """
         rng = self.rng('street')
         half = ROAD_WIDTH_M / 2.0
-        for p, normal, yaw, li in self._frontage(9.0):
+        for p, normal, yaw, li in self._frontage(STREET_SLOT_M):
             r = rng.uniform()
             tangent = np.array([normal[1], -normal[0]])
+            p = p + tangent * rng.uniform(-STREET_JITTER_M, STREET_JITTER_M)
             if r < 0.15:   # parked car on the road edge, clear of the driving lane
                 c = p + normal * (half - 1.1)
                 if _distance_to_corner(c, self.legs) < 18.0:

@@ -255,6 +255,7 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
             self.failure: Optional[ChildFailure] = None
             self.state = ''
             self.frames = 0
+            self._loops_said = 0  # loop detections already logged
             self.published = 0
             self._worker: Optional[threading.Thread] = None
             if self.vocabulary is None:
@@ -345,6 +346,10 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
                     self._fail(failure, f'tracking failure (stamp {stamp_ns} ns)')
                 return
             self.frames += 1
+            if len(self._proc.loop_frames) > self._loops_said:  # the poses may jump from here on
+                self._loops_said = len(self._proc.loop_frames)
+                self.get_logger().warning(f'ORB-SLAM3 detected a loop/merge at frame '
+                                          f'{reply.index} (stamp {stamp_ns} ns)')
             if reply.state != self.state:
                 log = self.get_logger().info if reply.state == TRACKED else \
                     self.get_logger().warning

@@ -15,7 +15,7 @@ SCRIPT = Path(__file__).resolve().parent.parent / 'scripts' / 'check_table3_patt
 def _row(seq: str, err: float | None, coverage: float = 1.0, new_maps: int = 0,
          crash: str = '', false_loops: int | None = 0) -> dict:
     return {'sequence_id': seq, 'paper_metric_m': err, 'coverage': coverage,
-            'new_maps': new_maps, 'crash': crash, 'false_loops': false_loops}
+            'new_maps': new_maps, 'crash': crash, 'loops': 0, 'false_loops': false_loops}
 
 
 def paper_like() -> list[dict]:
@@ -57,7 +57,10 @@ def test_a_loop_closed_mid_route_fails_and_undated_rows_cannot_pass() -> None:
     assert check.verdict == 'fail' and 'false loops: urban_fog_100 (1)' in check.detail, check
     rows['urban_fog_100'] = _row('urban_fog_100', 2.2, false_loops=None)  # a row before dating
     check = {c.name: c for c in check_pattern(list(rows.values()))}['no loop closed mid-route']
-    assert check.verdict == 'info' and '1 rows undated' in check.detail, check
+    assert check.verdict == 'pass', check  # no loop at all: none mid-route either
+    rows['urban_fog_100']['loops'] = 1
+    check = {c.name: c for c in check_pattern(list(rows.values()))}['no loop closed mid-route']
+    assert check.verdict == 'info' and '1 rows with loops not dated' in check.detail, check
 
 
 def test_an_aborted_row_counts_as_lost_and_says_so() -> None:

@@ -349,3 +349,28 @@ def test_centre_dashes_keep_one_per_10_m_but_no_fixed_period() -> None:
     assert spacing.std() > 0.7 and spacing.max() - spacing.min() > 2.0, spacing
     assert 0.65 <= paint[along].min() and paint[along].max() <= 1.0
     assert paint[along].max() - paint[along].min() > 0.15
+
+
+def test_street_furniture_stands_on_no_lattice_along_the_street() -> None:
+    """On their 9 m slots' centres the street lights, signs and trees of a street made views
+    of it far apart one place for ORB-SLAM3 in fog (a false loop in 3 of 5 runs of
+    urban_fog_75's first 1500 frames, 0 of 4 off the lattice; issue 9).
+
+    The phase of each pole along its leg, modulo the slot, is what a lattice fixes: on the
+    slot centres every phase is the same (concentration 1.0); anywhere in the middle 7 m of
+    the slot it is ~0.26.
+    """
+    ws, _ = _compiled('urban')
+    poles = ws.contents['metal'][:, :2]  # street lights (pole and arm) and sign posts
+    phases = []
+    for (ax, ay), (bx, by) in ws.legs_ned:
+        a, b = np.array([ax, -ay]), np.array([bx, -by])
+        u = (b - a) / np.linalg.norm(b - a)
+        rel = poles - a
+        along, across = rel @ u, rel @ np.array([-u[1], u[0]])
+        mine = (along > 20) & (along < np.linalg.norm(b - a) - 20) & (np.abs(across) < 8)
+        slot = world_mod.STREET_SLOT_M
+        phases += list(2 * np.pi * ((along[mine] - slot / 2) % slot) / slot)
+    assert len(phases) >= 30, len(phases)
+    concentration = abs(np.mean(np.exp(1j * np.array(phases))))
+    assert concentration < 0.5, concentration

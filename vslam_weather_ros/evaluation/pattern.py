@@ -124,17 +124,19 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
 def _false_loop_check(rows: Sequence[Mapping[str, Any]]) -> Check:
     """No loop detected where the route does not come back (issue 9: no perceptual aliasing).
 
-    Rows made before ORB-SLAM3's loops were dated (``false_loops`` None) cannot pass it: with
-    any of them the check is ``info`` unless a dated row already fails it.
+    A row without any loop has none mid-route; the loops of rows made before they were dated
+    (``false_loops`` None) are unknown, and with any of those the check is ``info`` unless a
+    dated row already fails it.
     """
     name = 'no loop closed mid-route'
-    dated = [r for r in rows if r.get('false_loops') is not None]
-    false = [f'{r["sequence_id"]} ({r["false_loops"]})' for r in dated if r['false_loops']]
-    undated = len(rows) - len(dated)
-    detail = (f'{len(dated) - len(false)}/{len(dated)} dated rows without one'
+    known = [r for r in rows if r.get('false_loops') is not None or r.get('loops') == 0]
+    false = [f'{r["sequence_id"]} ({r["false_loops"]})' for r in known if r.get('false_loops')]
+    undated = len(rows) - len(known)
+    detail = (f'{len(known) - len(false)}/{len(known)} rows without one'
               + (f'; false loops: {", ".join(false)}' if false else '')
-              + (f'; {undated} rows undated (made before loops were dated)' if undated else ''))
-    verdict = 'fail' if false else 'pass' if dated and not undated else 'info'
+              + (f'; {undated} rows with loops not dated (made before 2026-12-21)'
+                 if undated else ''))
+    verdict = 'fail' if false else 'pass' if known and not undated else 'info'
     return Check(name, verdict, detail)
 
 

@@ -55,6 +55,9 @@ def test_output_reads_back_with_the_ground_truth_of_the_drive(urban: Path) -> No
     meta = yaml.safe_load((urban / 'sequence.yaml').read_text())
     assert meta['seed'] == 0 and meta['rate_hz'] == 30.0 and meta['software']['version']
     assert meta['software']['png_deflate'].startswith(('libdeflate', 'zlib'))  # provenance
+    host = meta['software']['render_host']  # where it was rendered: llvmpipe's bits vary
+    assert host['gl_renderer'] and not host['gl_renderer'].startswith('unknown'), host
+    assert host['cpu_flags'] and seq.meta.render_host == host
     assert meta['extra']['route']['world'] == 'urban'
     assert len(meta['extra']['route']['steps']) == 10 and meta['extra']['route']['frames'] == 4
     assert meta['depth']['present'] is True

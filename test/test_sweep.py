@@ -22,6 +22,7 @@ from vslam_weather_ros.cli import sweep
 from vslam_weather_ros.evaluation.pattern import check_pattern
 from vslam_weather_ros.evaluation.row_store import load_row
 from vslam_weather_ros.evaluation.table import markdown_table, PAPER_TABLE3, SweepRow
+from vslam_weather_ros.render_host import current_render_host
 from vslam_weather_ros.sim.code_digest import weather_code_digest, world_code_digest
 
 pytestmark = pytest.mark.slow
@@ -219,8 +220,11 @@ def test_a_sequence_from_other_simulator_code_is_reported_not_silent(
     assert f'world_code: {world_code_digest()}' in text  # generate stamps what rendered it
     clear = weather_code_digest(parse_sequence_id('urban_default').weather)
     assert f'weather_code: {clear}' in text
+    host = current_render_host()
+    assert f'gl_renderer: {host.gl_renderer}' in text  # and where it was rendered
     meta.write_text(text.replace(world_code_digest(), '0123456789abcdef')
-                    .replace(clear, 'fedcba9876543210'))
+                    .replace(clear, 'fedcba9876543210')
+                    .replace(f'cpu_flags: {host.cpu_flags}', 'cpu_flags: 0badf1a90000'))
     assert sweep.main(['--seqs', 'urban_default', '--data-root', str(data), '--out',
                        str(tmp_path / 'report'), *SMALL]) == 0
     err = capsys.readouterr().err
@@ -228,6 +232,8 @@ def test_a_sequence_from_other_simulator_code_is_reported_not_silent(
         f'{world_code_digest()})' in err, err
     assert 'rendered with other weather physics (weather code fedcba9876543210, this ' \
         f'install {clear} for clear)' in err, err
+    assert 'rendered on another host (here vs there: cpu_flags: ' \
+        f'{host.cpu_flags} vs 0badf1a90000)' in err, err
     (row,) = list(csv.DictReader((tmp_path / 'report' / 'sweep.csv').open()))
     assert row['note'].startswith('rendered by other simulator code'), row
 

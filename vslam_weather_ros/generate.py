@@ -39,6 +39,7 @@ from vslam_weather_ros.errors import ParameterError, SequenceError, VslamWeather
 from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter
 from vslam_weather_ros.frames import Pose
 from vslam_weather_ros.pipes import pipe_errors_not_fatal
+from vslam_weather_ros.render_host import current_render_host
 from vslam_weather_ros.sim.camera_workers import CameraProcesses
 from vslam_weather_ros.sim.code_digest import weather_code_digest, world_code_digest
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, drive_route, SimConfig, Simulator
@@ -129,6 +130,7 @@ def _meta(spec: SequenceSpec, options: GenerationOptions, sim: Simulator) -> Seq
         rig=options.rig, rate_hz=options.rate_hz, epoch_ns=options.epoch_ns,
         software_version=__version__, world_code=world_code_digest(),
         weather_code=weather_code_digest(spec.weather),
+        render_host=current_render_host().as_dict(),
         extra={
             'catalog': {'family': spec.family, 'level': spec.level},
             'route': sim.route.as_dict(),

@@ -47,6 +47,7 @@ from vslam_weather_ros.evaluation.row_store import (load_saved, save_row,
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
 from vslam_weather_ros.evaluation.trajectory import (
     read_bag, read_native_ground_truth, Trajectory, write_tum)
+from vslam_weather_ros.render_host import current_render_host, RenderHost
 from vslam_weather_ros.sim.code_digest import weather_code_digest, world_code_digest
 
 PROG = 'sweep'
@@ -170,8 +171,9 @@ def reuse_notes(path: Path, frames: int, options: SweepOptions,
     """How a sequence found on disk differs from what this sweep would generate.
 
     Existing sequences are reused, never regenerated (never overwritten), so a shorter one,
-    one at another resolution (which changes VO accuracy several-fold) or one rendered by
-    other simulator code or weather physics would otherwise make rows silently incomparable.
+    one at another resolution (which changes VO accuracy several-fold), one rendered by
+    other simulator code or weather physics, or on another render host (other bits:
+    :mod:`~vslam_weather_ros.render_host`) would otherwise make rows silently incomparable.
     Each difference is a warning on stderr and a row note.
     """
     from vslam_weather_ros.formats.native import open_sequence
@@ -192,6 +194,10 @@ def reuse_notes(path: Path, frames: int, options: SweepOptions,
     if rendered_weather and rendered_weather != (wanted := weather_code_digest(spec.weather)):
         notes.append(f'rendered with other weather physics (weather code {rendered_weather}, '
                      f'this install {wanted} for {spec.weather.to_string()})')
+    if seq.meta and seq.meta.render_host:  # same code, other host: other bits (render_host)
+        other = current_render_host().differences(RenderHost.from_mapping(seq.meta.render_host))
+        if other:
+            notes.append(f'rendered on another host (here vs there: {"; ".join(other)})')
     for note in notes:
         print(f'{PROG}: warning: {path}: {note}; scoring it as it is (remove it to '
               f'regenerate)', file=sys.stderr, flush=True)

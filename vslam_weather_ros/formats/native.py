@@ -78,6 +78,9 @@ class SequenceMeta:
     #: digest of the physics its weather was rendered with (``sim.code_digest``); '' = not
     #: recorded (sequences before 2026-12-21)
     weather_code: str = ''
+    #: GL renderer and CPU it was rendered on (:mod:`vslam_weather_ros.render_host`); {} = not
+    #: recorded (sequences before 2026-12-21)
+    render_host: dict[str, str] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_yaml_dict(self, *, frame_count: int, has_depth: bool) -> dict[str, Any]:
@@ -97,6 +100,7 @@ class SequenceMeta:
             'software': {'name': 'vslam_weather_ros', 'version': self.software_version,
                          **({'world_code': self.world_code} if self.world_code else {}),
                          **({'weather_code': self.weather_code} if self.weather_code else {}),
+                         **({'render_host': dict(self.render_host)} if self.render_host else {}),
                          'png_deflate': png.compressor()},  # the PNG bytes depend on it
             **({'extra': self.extra} if self.extra else {}),
         }
@@ -115,6 +119,8 @@ class SequenceMeta:
                 software_version=str((data.get('software') or {}).get('version', '')),
                 world_code=str((data.get('software') or {}).get('world_code', '')),
                 weather_code=str((data.get('software') or {}).get('weather_code', '')),
+                render_host={str(k): str(v) for k, v in
+                             ((data.get('software') or {}).get('render_host') or {}).items()},
                 extra=dict(data.get('extra') or {}),
             )
         except (TypeError, ValueError, AttributeError) as err:

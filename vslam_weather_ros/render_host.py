@@ -4,11 +4,12 @@ The same id and seed give bit-identical frames on one machine (the tests check i
 same sequence rendered on two boots of our VM differed: the baseline VO of terrain_snow moved
 from 5.38 to 5.69 m between 2026-12-20 and 2026-12-21 with the same code and weather digests,
 while 30 frames rendered twice within one boot were byte-identical.  llvmpipe compiles its
-shaders for the CPU it finds, and its vector width (in the renderer string, ``llvmpipe (LLVM
-15.0.6, 256 bits)``) and the instruction set it may use (FMA, AVX-512) change float rounding,
-so a VM moved to another host can render other bits.  Each sequence records where it was
-rendered (``sequence.yaml`` ``software.render_host``), so two sequences that differ can be
-told apart by that, not guessed at.
+shaders for the CPU it finds (the renderer string names its vector width: ``llvmpipe (LLVM
+15.0.6, 256 bits)``), and a VM moved to another host may get other instructions (AVX-512).
+The width alone is not it: ``LP_NATIVE_VECTOR_WIDTH=128`` renders 5 frames of urban_fog_50
+(320x240) byte-identical to 256 here; OpenCV, under the VO and ORB-SLAM3, also picks its SIMD
+code per CPU.  Each sequence records where it was rendered (``sequence.yaml``
+``software.render_host``), so the next difference can be traced to a host instead of guessed.
 """
 
 from __future__ import annotations

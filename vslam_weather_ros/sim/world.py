@@ -776,18 +776,28 @@ class _UrbanBuilder(_Builder):
         self.house_count = count
 
     def tree(self, rng: np.random.Generator, p: np.ndarray, h: float, z0: float = 0.0) -> None:
-        trunk_h = h * 0.45
+        """A broadleaf tree of its own shape: crown proportions, height and extra crowns drawn.
+
+        In fog the crowns' outlines are much of what ORB still finds; one stamped shape (a
+        crown of fixed proportions, 60 % with one more on top) let two trees far apart look
+        like one (urban_fog_75, 2026-12-21, with the parked car in front of each: see
+        :meth:`car`).
+        """
+        trunk_h = h * rng.uniform(0.35, 0.55)
         self.contact_shadow(p, h * 0.3, trunk_h + h * 0.25, z0)
         self.geom('cylinder', (0.18 * h / 6, trunk_h / 2), (p[0], p[1], z0 + trunk_h / 2),
                   material='bark')
         leaf = f'leaf{int(rng.integers(3))}'
         r = h * 0.32
-        self.geom('ellipsoid', (r, r, r * 1.15), (p[0], p[1], z0 + trunk_h + r * 0.8),
+        size = r * np.array([rng.uniform(0.8, 1.2), rng.uniform(0.8, 1.2), rng.uniform(0.9, 1.45)])
+        self.geom('ellipsoid', tuple(size), (p[0], p[1], z0 + trunk_h + size[2] * 0.7),
                   material=leaf, quat=_yaw_quat(rng.uniform(0, 6.28)))
-        if rng.uniform() < 0.6:
-            off = rng.uniform(-0.5, 0.5, 2) * r
-            self.geom('ellipsoid', (r * 0.7, r * 0.7, r * 0.8),
-                      (p[0] + off[0], p[1] + off[1], z0 + trunk_h + r * 1.6), material=leaf)
+        for _ in range(int(rng.choice(3, p=(0.35, 0.45, 0.2)))):
+            off = rng.uniform(-0.6, 0.6, 2) * r
+            k = rng.uniform(0.5, 0.8)
+            self.geom('ellipsoid', (r * k, r * k * rng.uniform(0.8, 1.2), r * k * 1.15),
+                      (p[0] + off[0], p[1] + off[1], z0 + trunk_h + r * rng.uniform(1.0, 1.7)),
+                      material=leaf, quat=_yaw_quat(rng.uniform(0, 6.28)))
 
     def contact_shadow(self, p: np.ndarray, radius: float, height: float, z0: float) -> None:
         """A dark translucent disc on the ground where the sun would drop an object's shadow."""
@@ -831,19 +841,33 @@ class _UrbanBuilder(_Builder):
                 self.geom('box', (0.5, 3.0, 0.5), (c[0], c[1], 0.5), material='leaf1', quat=q)
 
     def car(self, rng: np.random.Generator, c: np.ndarray, heading: float) -> None:
+        """A parked car of its own size and shape (body, cabin, wheelbase, height drawn).
+
+        The edges of the car nearest the kerb are the densest ORB features left in fog, and
+        stamped copies of one car (seven paints) gave ORB-SLAM3 a rigid match between two
+        places: in urban_fog_75 (whole route, 2026-12-21) it closed a false loop at frame 799
+        between two grey cars 54 m apart on one street, each with a tree behind it.
+        """
         paint = f'paint{int(rng.integers(len(self.CAR_COLORS)))}'
         q = _yaw_quat(heading)
-        self.geom('box', (2.4, 1.05, 0.002), (c[0] + 0.25, c[1] + 0.2, 0.036),
-                  material='shadow', quat=q)
-        self.geom('box', (2.2, 0.9, 0.4), (c[0], c[1], 0.75), material=paint, quat=q)
+        half_l, half_w = rng.uniform(1.9, 2.5), rng.uniform(0.82, 0.95)
+        half_h, clearance = rng.uniform(0.3, 0.45), rng.uniform(0.3, 0.4)
+        self.geom('box', (half_l + 0.2, half_w + 0.15, 0.002),
+                  (c[0] + 0.25, c[1] + 0.2, 0.036), material='shadow', quat=q)
+        self.geom('box', (half_l, half_w, half_h), (c[0], c[1], clearance + half_h),
+                  material=paint, quat=q)
         fwd = np.array([math.cos(heading), math.sin(heading)])
-        cab = c - fwd * 0.3
-        self.geom('box', (1.2, 0.82, 0.35), (cab[0], cab[1], 1.45), material='glass', quat=q)
-        for s in (-1.35, 1.35):
+        cab = c + fwd * rng.uniform(-0.35, 0.15) * half_l
+        cab_h = rng.uniform(0.26, 0.4)
+        self.geom('box', (half_l * rng.uniform(0.45, 0.65), half_w - rng.uniform(0.05, 0.12),
+                          cab_h), (cab[0], cab[1], clearance + 2 * half_h + cab_h - 0.04),
+                  material='glass', quat=q)
+        wheel_r, axle_at = rng.uniform(0.32, 0.4), half_l - rng.uniform(0.6, 0.85)
+        for s in (-axle_at, axle_at):
             w = c + fwd * s
             axle = _quat_mul(q, [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0])
-            self.geom('cylinder', (0.36, 0.95, 0), (w[0], w[1], 0.36), material='tire',
-                      quat=axle)
+            self.geom('cylinder', (wheel_r, half_w + 0.05, 0), (w[0], w[1], wheel_r),
+                      material='tire', quat=axle)
 
     def street_light(self, c: np.ndarray, yaw: float) -> None:
         self.geom('cylinder', (0.09, 3.5, 0), (c[0], c[1], 3.5), material='metal')

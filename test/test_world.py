@@ -374,3 +374,18 @@ def test_street_furniture_stands_on_no_lattice_along_the_street() -> None:
     assert len(phases) >= 30, len(phases)
     concentration = abs(np.mean(np.exp(1j * np.array(phases))))
     assert concentration < 0.5, concentration
+
+
+def test_parked_cars_are_not_stamped_copies() -> None:
+    """Stamped copies of one car gave ORB-SLAM3 a rigid match between two places in fog
+    (urban_fog_75, frame 799: two grey cars 54 m apart); each car has its own proportions.
+
+    The merged meshes keep only centres, so the body's height above the road (clearance plus
+    half its height, both drawn) stands for the shape: on the stamped car every body was at
+    0.75 m.
+    """
+    ws, _ = _compiled('urban')
+    bodies = np.concatenate([c for name, c in ws.contents.items() if name.startswith('paint')])
+    assert len(bodies) >= 8
+    heights = np.round(bodies[:, 2], 3)
+    assert len(set(heights)) == len(bodies) and heights.max() - heights.min() > 0.1, heights

@@ -161,16 +161,31 @@ def test_heavy_fog_scores_measurably_worse_on_the_same_route(
     # Same route (weather changes pixels only); cm-level differences between generate runs were
     # seen once (reported to the sim owner), so only the route, not bit-identity, is checked here.
     np.testing.assert_allclose(gt_clear.positions_m, gt_fog.positions_m, atol=0.05)
+    # Fog takes features away (the cause); VO inliers are no measure of it, since the VO
+    # refreshes its keyframe sooner in fog (2026-12-21: 20 keyframes instead of 11 on these
+    # frames, so 287 mean inliers against 274 in clear air, and 2.9x the error).
+    clear_kp, fog_kp = _orb_keypoints(clear_seq), _orb_keypoints(fog_seq)
+    assert fog_kp < 0.5 * clear_kp, (clear_kp, fog_kp)  # 17 vs 1041 on 2026-12-21
     clear_run, fog_run = run_sequence(str(clear_seq)), run_sequence(str(fog_seq))
     clear = evaluate(gt_clear, clear_run.trajectory())
-    assert fog_run.stats['mean_inliers'] < clear_run.stats['mean_inliers'], (
-        clear_run.stats, fog_run.stats)
     fog_traj = fog_run.trajectory()
     if len(fog_traj) < 3:
         return  # lost for good: as bad as it gets
     fog = evaluate(gt_fog, fog_traj)
     worse = (fog.paper_error_m > 1.4 * clear.paper_error_m or fog.coverage < clear.coverage)
     assert worse, (clear.summary(), fog.summary())
+
+
+def _orb_keypoints(seq: Path, frames: range = range(0, GEN_FRAMES, 30)) -> float:
+    """Mean ORB keypoints (ORB-SLAM3's 1200-feature detector) of some left images."""
+    import cv2
+
+    from vslam_weather_ros.formats.native import open_sequence
+
+    sequence, orb = open_sequence(seq), cv2.ORB_create(nfeatures=1200)
+    counts = [len(orb.detect(cv2.cvtColor(sequence.read_images(i)[0], cv2.COLOR_RGB2GRAY)))
+              for i in frames]
+    return float(np.mean(counts))
 
 
 def test_env_has_localhost_discovery(ros_env: dict[str, str]) -> None:

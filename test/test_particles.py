@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from vslam_weather_ros.errors import SceneError
+from vslam_weather_ros.sim.particle_skins import (add_particle_skins, LAYOUTS, ParticleSkins,
+                                                  SKIN_GROUP, unlit_style)
 from vslam_weather_ros.sim.particles import BOX_FORWARD_M, GEOM_DTYPE, geom_view, ParticleHook
 from vslam_weather_ros.sim.weather_model import particles_for, ParticleSpecies
 from vslam_weather_ros.weather import WeatherParams
@@ -137,3 +139,116 @@ def test_rain_lines_are_centred_on_the_drop_with_projected_width() -> None:
     assert width.min() >= 1.0 and width.max() <= 5.0
     depth = added['camdist']
     assert width[np.argmin(depth)] >= width[np.argmax(depth)]
+
+
+def _skinned_model_data(time_s: float = 0.0, *,
+                        sun: bool = False) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    spec = mujoco.MjSpec.from_string(XML)
+    if sun:  # the worlds' light: one directional sun with ambient
+        spec.worldbody.add_light(type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                                 dir=[0.45, 0.35, -0.82], ambient=[0.42, 0.44, 0.48],
+                                 diffuse=[0.7, 0.7, 0.7], specular=[0.3, 0.3, 0.3])
+    add_particle_skins(spec)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    data.time = time_s
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def _update(model: mujoco.MjModel, data: mujoco.MjData, scene: mujoco.MjvScene,
+            cam_id: int = 0) -> None:
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+    cam.fixedcamid = cam_id
+    mujoco.mjv_updateScene(model, data, mujoco.MjvOption(), None, cam,
+                           mujoco.mjtCatBit.mjCAT_ALL, scene)
+
+
+def test_particle_skins_are_hidden_until_filled() -> None:
+    model, data = _skinned_model_data()
+    plain, plain_data = _model_data()
+    assert ParticleSkins.of(plain) is None
+    skins = ParticleSkins.of(model)
+    assert skins is not None and len(skins.ids) == sum(lay.bins for lay in LAYOUTS.values())
+    assert set(model.skin_group) == {SKIN_GROUP}
+    scene, plain_scene = mujoco.MjvScene(model, maxgeom=50), mujoco.MjvScene(plain, maxgeom=50)
+    _update(model, data, scene)
+    _update(plain, plain_data, plain_scene)
+    assert scene.ngeom == plain_scene.ngeom  # no skin geom: a clear frame draws what it did
+
+
+def test_rain_snow_dust_fill_skins_and_leaves_stay_geoms() -> None:
+    """Same visible particles either way; one skin geom per filled skin instead of one each."""
+    counts, scenes = {}, {}
+    for name, (model, data) in (('geoms', _model_data(1.0)), ('skins', _skinned_model_data(1.0))):
+        hook = ParticleHook(particles_for(ALL), seed=2)
+        scene = mujoco.MjvScene(model, maxgeom=5000)
+        _update(model, data, scene)
+        before = scene.ngeom
+        hook.add_geoms(scene, 'left_camera', data)
+        counts[name] = hook.last_count
+        scenes[name] = (model, scene, geom_view(scene)[before:scene.ngeom].copy())
+    assert counts['geoms'] == counts['skins'] > 300
+    model, scene, added = scenes['skins']
+    types = added['type']
+    skin_geoms = added[types == int(mujoco.mjtGeom.mjGEOM_SKIN)]
+    leaves = scenes['geoms'][2]['type'] == int(mujoco.mjtGeom.mjGEOM_BOX)
+    assert np.sum(types == int(mujoco.mjtGeom.mjGEOM_BOX)) == np.sum(leaves) > 0
+    assert set(np.unique(types)) == {int(mujoco.mjtGeom.mjGEOM_SKIN),
+                                     int(mujoco.mjtGeom.mjGEOM_BOX)}
+    assert 3 <= len(skin_geoms) <= len(ParticleSkins(model).ids)
+    drawn_in_skins = 0
+    for geom in skin_geoms:
+        kind = model.skin(int(geom['objid'])).name.split('_')[1]
+        per = LAYOUTS[kind].verts_per_particle
+        assert scene.skinvertnum[geom['objid']] % per == 0
+        assert scene.skinfacenum[geom['objid']] == (scene.skinvertnum[geom['objid']] // per
+                                                    * LAYOUTS[kind].faces.shape[0])
+        drawn_in_skins += scene.skinvertnum[geom['objid']] // per
+    assert drawn_in_skins + np.sum(leaves) == counts['skins']
+
+
+def test_rain_quads_face_the_camera_centred_on_drops_with_line_width() -> None:
+    model, data = _skinned_model_data(0.7)
+    species = particles_for(WeatherParams(rain=1.0))
+    hook = ParticleHook(species, seed=4, fx_px=400.0)
+    scene = mujoco.MjvScene(model, maxgeom=100)
+    _update(model, data, scene)
+    hook.add_geoms(scene, 'left_camera', data)
+    skins = ParticleSkins(model)
+    cam = data.cam_xpos[0]
+    drops = hook.world_particles(data)[0][0]
+    quads = []
+    for index in range(LAYOUTS['rain'].bins):
+        skin_id = skins.ids[('rain', index)]
+        start, count = 3 * model.skin_vertadr[skin_id], scene.skinvertnum[skin_id]
+        quads.append(scene.skinvert[start:start + 3 * count].reshape(-1, 4, 3))
+    quads = np.concatenate(quads)
+    assert len(quads) == hook.last_count > 100
+    centre = quads.mean(axis=1)
+    nearest = np.min(np.linalg.norm(centre[:, None, :] - drops[None, :, :], axis=2), axis=1)
+    assert nearest.max() < 1e-4
+    facing = np.cross(quads[:, 1] - quads[:, 0], quads[:, 2] - quads[:, 0])
+    assert np.all(np.einsum('ij,ij->i', facing, cam - centre) > 0)  # counter-clockwise on screen
+    length = np.linalg.norm(quads[:, 1] - quads[:, 0], axis=1)
+    assert np.allclose(length, 2 * species[0].size_m[2], rtol=1e-5)
+    depth = -(centre - cam) @ data.cam_xmat[0].reshape(3, 3)[:, 2]
+    width_px = np.linalg.norm(quads[:, 3] - quads[:, 0], axis=1) * 400.0 / depth
+    assert np.allclose(width_px, np.round(width_px), atol=1e-3)  # whole pixels, as GL lines
+    assert width_px.min() >= 1.0 - 1e-3 and width_px.max() <= 5.0 + 1e-3
+
+
+def test_unlit_style_gives_the_line_colour_back_through_the_lights() -> None:
+    model, data = _skinned_model_data(sun=True)
+    scene = mujoco.MjvScene(model, maxgeom=50)
+    _update(model, data, scene)
+    rgba = np.array([0.82, 0.84, 0.88, 0.4], np.float32)
+    style, normal = unlit_style(rgba[None, :], scene)
+    ambient = np.sum([scene.lights[i].ambient for i in range(scene.nlight)], axis=0)
+    assert ambient[0] >= 0.42  # the sun's ambient is in (the headlight adds its own)
+    lit = style.emission * style.rgba[0, :3] + style.rgba[0, :3] * ambient
+    assert np.allclose(lit, rgba[:3], atol=1e-6) and style.rgba[0, 3] == rgba[3]
+    assert style.specular == 0.0
+    for i in range(scene.nlight):  # no diffuse light reaches the front of the quad
+        assert float(np.dot(normal, -np.asarray(scene.lights[i].dir))) <= 0.0

@@ -17,6 +17,7 @@ import pytest
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.catalog import FALLING_INTENSITY
 from vslam_weather_ros.sim.effects import WeatherPreview
+from vslam_weather_ros.sim.particle_skins import add_particle_skins
 from vslam_weather_ros.sim.particles import ParticleHook
 from vslam_weather_ros.sim.render import StereoRenderer
 from vslam_weather_ros.sim.weather_model import ParticleSpecies, weather_model
@@ -182,3 +183,51 @@ def test_simulator_poses_and_stamps_identical_across_weathers() -> None:
         for (s0, p0, q0, img0), (s1, p1, q1, img1) in zip(reference, frames):
             assert s0 == s1 and np.array_equal(p0, p1) and np.array_equal(q0, q1), weather
             assert not np.array_equal(img0, img1), weather
+
+
+def _backdrop(spec: mujoco.MjSpec) -> None:
+    """A dark wall 12 m ahead: streaks and flakes stand out against it."""
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[12.0, 0.0, 0.0],
+                            size=[0.1, 30.0, 30.0], rgba=[0.1, 0.1, 0.12, 1.0])
+
+
+def _with_skins(spec: mujoco.MjSpec) -> None:
+    _backdrop(spec)
+    add_particle_skins(spec)
+
+
+@pytest.mark.parametrize('kind', ['rain', 'snow', 'dust'])
+def test_a_particle_skin_draws_what_the_geoms_it_replaces_drew(kind: str) -> None:
+    """The same particles as skin triangles (every world) and as geoms (a model without skins).
+
+    Without particles the skins change nothing (bit-identical); with them the covered pixels
+    and their colour agree (streak quads emulate unlit lines, icosahedra spheres).  Measured
+    at 320x240: skins cover 1.02-1.12x the pixels of the geoms, 71-95 % of the union in
+    common, mean colour within 0.7 grey levels (streaks) and 5.6 (flakes, shaded at 12
+    vertices instead of a 12-slice sphere's).
+    """
+    plain_model, skin_model = _scene(_backdrop, rig=MID), _scene(_with_skins, rig=MID)
+    species = weather_model(WeatherParams(**{kind: 1.0})).particles
+    frames = {}
+    for name, model in (('geoms', plain_model), ('skins', skin_model)):
+        data = _place_rig(model, [0.0, 0.0, 1.5])
+        data.time = 0.8
+        hook = ParticleHook(species, seed=5, fx_px=MID.fx)
+        with StereoRenderer(model, MID) as bare, \
+                StereoRenderer(model, MID, scene_hooks=[hook]) as hooked:
+            frames[name + '_bare'] = bare.render(data).left_rgb.copy()
+            frames[name] = hooked.render(data).left_rgb.copy()
+            frames[name + '_count'] = hook.last_count
+    assert np.array_equal(frames['geoms_bare'], frames['skins_bare'])
+    assert frames['geoms_count'] == frames['skins_count'] > 30
+    masks = {}
+    for name in ('geoms', 'skins'):
+        change = np.abs(frames[name].astype(int) - frames['geoms_bare'].astype(int)).max(axis=2)
+        masks[name] = change > 8
+    covered = masks['skins'].sum() / masks['geoms'].sum()
+    both = masks['skins'] & masks['geoms']
+    overlap = both.sum() / (masks['skins'] | masks['geoms']).sum()
+    colour = [frames[name][masks[name]].mean(axis=0) for name in ('geoms', 'skins')]
+    assert 0.8 < covered < 1.25, covered
+    assert overlap > 0.6, overlap
+    assert np.abs(colour[0] - colour[1]).max() < 8.0, colour

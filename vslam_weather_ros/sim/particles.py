@@ -1,4 +1,4 @@
-"""Rain, snow, falling leaves and dust grain as real 3-D geoms in the MuJoCo scene.
+"""Rain, snow, falling leaves and dust grain as real 3-D objects in the MuJoCo scene.
 
 Why geoms in the world and not an image overlay: both cameras must see the *same* particles at
 the disparity their depth implies, near ones may occlude, and fog must attenuate them by their
@@ -10,9 +10,12 @@ a periodic tile the size of the box, and at simulated time ``t`` sits at
 function of (seed, t, box centre), so frame k is bit-identical whatever was rendered before, and
 the motion between frames is continuous (a tracker sees a real falling particle, not noise).
 
-Speed: thousands of geoms are written through one numpy structured view over
-``scene.geoms`` (256-byte ``mjvGeom`` records, layout checked against the bindings at first
-use), and each camera only gets the particles inside its own frustum (a draw call costs ~20 us).
+Speed: each camera only gets the particles inside its own frustum.  Rain, dust and snow are
+written as triangles into the few particle skins every world carries (one draw call per skin
+instead of one per particle, :mod:`~vslam_weather_ros.sim.particle_skins`); leaves, and every
+species in a model without those skins, are geoms written through one numpy structured view
+over ``scene.geoms`` (256-byte ``mjvGeom`` records, layout checked against the bindings at
+first use).
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ import mujoco
 import numpy as np
 
 from vslam_weather_ros.errors import SceneError
+from vslam_weather_ros.sim.particle_skins import (flakes, LAYOUTS, ParticleSkins, SkinStyle,
+                                                  streak_quads, unlit_style)
 from vslam_weather_ros.sim.weather_model import LEAF_COLOURS, ParticleSpecies
 
 #: ``mjvGeom`` of MuJoCo 4.0 (include/mujoco/mjvisualize.h); verified by :func:`geom_view`.
@@ -112,6 +117,21 @@ def _streak_mat(velocity: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=1)
 
 
+def _alpha_bins(rgba: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each particle's bin of equal alpha width, and each bin's mean colour (float32)."""
+    alpha = rgba[:, 3].astype(float)
+    low, high = float(alpha.min()), float(alpha.max())
+    if bins == 1 or high - low < 1e-6:
+        which = np.zeros(len(alpha), np.int64)
+    else:
+        which = np.minimum((alpha - low) / (high - low) * bins, bins - 1).astype(np.int64)
+    means = np.tile(rgba.mean(axis=0), (bins, 1))
+    for b in range(bins):
+        if np.any(which == b):
+            means[b] = rgba[which == b].mean(axis=0)
+    return which, means.astype(np.float32)
+
+
 @dataclass
 class _Field:
     """Seeded constants of one species (what does not change with time)."""
@@ -124,6 +144,8 @@ class _Field:
     rgba: np.ndarray        # (N, 4) float32
     size: np.ndarray        # (N, 3) float32
     geom_type: int
+    skin_bin: np.ndarray    # (N,) which of the species' skins draws the particle
+    bin_rgba: np.ndarray    # (bins, 4) float32: a skin's one colour, its particles' mean
 
 
 class ParticleHook:
@@ -136,10 +158,14 @@ class ParticleHook:
             centre is their mean position, so every camera of one frame sees exactly the same
             particles.
         fovx_deg, fovy_deg: the cameras' fields of view, for frustum culling.
-        fx_px: focal length in pixels: rain is drawn as lines (one cheap draw each, ~3x
-            cheaper than a box on llvmpipe) whose pixel width is the drop's projected width.
+        fx_px: focal length in pixels: a rain or dust streak is as many pixels wide as the
+            drop's projected width (a quad in the skins, a GL line as a geom).
         far_m: particles beyond this depth are not drawn: a 8 mm streak is 0.2 px wide at
-            15 m on the paper's rig, and on llvmpipe every drawn geom costs ~20-100 us.
+            15 m on the paper's rig, and on llvmpipe every drawn particle costs.
+
+    Attributes:
+        last_count: particles drawn for the last camera (skins and geoms).
+        dropped: visible particles left out for want of skin or scene capacity (farthest).
     """
 
     def __init__(self, species: Sequence[ParticleSpecies], *, seed: int,
@@ -156,6 +182,8 @@ class ParticleHook:
         self._cache_key: tuple[float, int] | None = None
         self._world: list[tuple[np.ndarray, np.ndarray]] = []
         self._cam_ids: dict[str, int] | None = None
+        self._skin_model: mujoco.MjModel | None = None
+        self._particle_skins: ParticleSkins | None = None
         self.last_count = 0
         self.dropped = 0
 
@@ -177,7 +205,9 @@ class ParticleHook:
             size *= (0.6 + 0.8 * rng.random((n, 1))).astype(np.float32)
         elif sp.kind == 'rain':
             rgba[:, 3] *= (0.6 + 0.4 * rng.random(n)).astype(np.float32)
-        return _Field(sp, p0, phase, axis, rate, rgba, size, _GEOM_TYPE[sp.kind])
+        skin_bin, bin_rgba = _alpha_bins(rgba, LAYOUTS[sp.kind].bins if sp.kind in LAYOUTS else 1)
+        return _Field(sp, p0, phase, axis, rate, rgba, size, _GEOM_TYPE[sp.kind], skin_bin,
+                      bin_rgba)
 
     def _camera_ids(self, model: mujoco.MjModel) -> dict[str, int]:
         if self._cam_ids is None:
@@ -235,16 +265,30 @@ class ParticleHook:
         self._world = out
         return out
 
+    def _skins(self, model: mujoco.MjModel) -> ParticleSkins | None:
+        if self._skin_model is not model:
+            self._skin_model = model
+            self._particle_skins = ParticleSkins.of(model)
+        return self._particle_skins
+
     def add_geoms(self, scene: mujoco.MjvScene, camera: str, data: mujoco.MjData) -> None:
-        """Append this camera's visible particles after ``scene.ngeom`` (after mjv_updateScene)."""
+        """Append this camera's visible particles after ``scene.ngeom`` (after mjv_updateScene).
+
+        Rain, dust and snow go into the model's particle skins when it has them (one skin geom
+        appended per filled skin), leaves and every species of a model without them as geoms.
+        """
         cam_id = self._camera_ids(data.model).get(camera)
         if cam_id is None:
             raise SceneError(f'ParticleHook: camera {camera!r} is not one of {self.camera_names}')
         cam_pos = data.cam_xpos[cam_id]
         cam_rot = data.cam_xmat[cam_id].reshape(3, 3)
         view = geom_view(scene)
+        skins = self._skins(data.model)
+        if skins is not None:
+            skins.clear(scene)
         start = scene.ngeom
         total = 0
+        drawn = 0
         self.dropped = 0
         for field, (pos, rot) in zip(self._fields, self.world_particles(data)):
             rel = pos - cam_pos
@@ -255,6 +299,12 @@ class ParticleHook:
                        & (np.abs(local[:, 0]) < depth * self._tan_x + reach)
                        & (np.abs(local[:, 1]) < depth * self._tan_y + reach))
             idx = np.flatnonzero(visible)
+            if skins is not None and field.species.kind in LAYOUTS:
+                added, count = self._fill_skins(scene, view, start + total, skins, field, pos,
+                                                rot, idx, depth, cam_pos, data.model)
+                total += added
+                drawn += count
+                continue
             room = scene.maxgeom - (start + total)
             if idx.size > room:
                 self.dropped += idx.size - room
@@ -264,23 +314,13 @@ class ParticleHook:
                 continue
             block = view[start + total:start + total + n]
             sp = field.species
-            block['type'] = field.geom_type
-            block['dataid'] = -1
-            block['objtype'] = int(mujoco.mjtObj.mjOBJ_UNKNOWN)
-            block['objid'] = -1
-            block['category'] = int(mujoco.mjtCatBit.mjCAT_DECOR)
-            block['matid'] = -1
-            block['texid'] = -1
-            block['texuniform'] = 0
-            block['texcoord'] = 0
-            block['segid'] = -1
+            _decor(block, field.geom_type)
             if field.geom_type == int(mujoco.mjtGeom.mjGEOM_LINE):
                 # A line is drawn from pos along its z axis for size[2] metres, size[0] pixels
                 # wide: centre it on the drop and give it the drop's projected width.
                 half = field.size[idx, 2:3] * rot[idx, :, 2]
                 block['pos'] = pos[idx] - half
-                width_px = np.clip(self.fx_px * 2.0 * field.size[idx, 0] / depth[idx], 1.0,
-                                   MAX_LINE_PX)
+                width_px = self._line_px(field, idx, depth)
                 block['size'] = np.stack([width_px, width_px, 2.0 * field.size[idx, 2]], axis=1)
             else:
                 block['size'] = field.size[idx]
@@ -290,13 +330,100 @@ class ParticleHook:
             block['emission'] = sp.emission
             block['specular'] = 0.3
             block['shininess'] = 0.3
-            block['reflectance'] = 0.0
-            block['texrepeat'] = 1.0
-            block['castshadow'] = 0
-            block['label'] = b''  # a stale label would be drawn as text over the particle
             block['camdist'] = np.linalg.norm(rel[idx], axis=1)
-            block['modelrbound'] = 0.0
             block['transparent'] = 1 if sp.rgba[3] < 1.0 else 0
             total += n
+            drawn += n
         scene.ngeom = start + total
-        self.last_count = total
+        self.last_count = drawn
+
+    def _line_px(self, field: _Field, idx: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Projected width of a streak in pixels, 1..MAX_LINE_PX (the drop's own width)."""
+        return np.clip(self.fx_px * 2.0 * field.size[idx, 0] / depth[idx], 1.0, MAX_LINE_PX)
+
+    def _fill_skins(self, scene: mujoco.MjvScene, view: np.ndarray, slot: int,
+                    skins: ParticleSkins, field: _Field, pos: np.ndarray, rot: np.ndarray,
+                    idx: np.ndarray, depth: np.ndarray, cam_pos: np.ndarray,
+                    model: mujoco.MjModel) -> tuple[int, int]:
+        """Write the visible particles of ``field`` into its skins; (geoms added, particles).
+
+        One pass over all of the species' visible particles (numpy costs per call, not per
+        particle), sorted by skin and, within a skin, far to near: the translucent triangles
+        of one skin blend in that order.
+        """
+        sp = field.species
+        layout = LAYOUTS[sp.kind]
+        which = field.skin_bin[idx]
+        order = np.lexsort((-depth[idx], which))
+        idx, which = idx[order], which[order]
+        bounds = np.searchsorted(which, np.arange(layout.bins + 1))
+        keep = []
+        for index in range(layout.bins):  # over capacity: the farthest (first) are dropped
+            lo, hi = int(bounds[index]), int(bounds[index + 1])
+            self.dropped += max(0, hi - lo - layout.capacity)
+            keep.append((max(lo, hi - layout.capacity), hi))
+        sel = idx[np.concatenate([np.arange(lo, hi) for lo, hi in keep])]
+        if sel.size == 0:
+            return 0, 0
+        if sp.kind == 'snow':
+            vertices, normals = flakes(pos[sel], field.size[sel, 0].astype(float))
+            style = SkinStyle(field.bin_rgba, sp.emission, 0.3, 0.3)
+        else:  # rain, dust: what MuJoCo's unlit lines of the same width would cover
+            # (OpenGL rounds a line's width to whole pixels, at least one)
+            width_px = np.maximum(np.floor(self._line_px(field, sel, depth)
+                                           * model.vis.global_.linewidth + 0.5), 1.0)
+            # a species' streaks share one direction, its velocity (world_particles)
+            vertices = streak_quads(pos[sel], rot[0, :, 2], field.size[sel, 2].astype(float),
+                                    0.5 * width_px * depth[sel] / self.fx_px, cam_pos)
+            style, normal = unlit_style(field.bin_rgba, scene)
+            normals = np.broadcast_to(normal, vertices.shape)
+        counts = np.array([hi - lo for lo, hi in keep])
+        starts = np.concatenate([[0], np.cumsum(counts)])
+        filled = np.flatnonzero(counts)
+        # Segments between successive filled bins' starts hold exactly one bin each.
+        centres = np.add.reduceat(pos[sel], starts[filled], axis=0) / counts[filled][:, None]
+        room = scene.maxgeom - slot
+        if filled.size > room:
+            self.dropped += int(counts[filled[room:]].sum())
+            filled, centres = filled[:room], centres[:room]
+        skin_ids = [skins.write(scene, sp.kind, int(index),
+                                vertices[starts[index]:starts[index + 1]],
+                                normals[starts[index]:starts[index + 1]]) for index in filled]
+        if not skin_ids:
+            return 0, 0
+        block = view[slot:slot + len(skin_ids)]
+        _decor(block, int(mujoco.mjtGeom.mjGEOM_SKIN))
+        block['objtype'] = int(mujoco.mjtObj.mjOBJ_SKIN)
+        block['objid'] = skin_ids
+        block['pos'] = centres
+        block['size'] = 0.0
+        block['mat'] = _IDENTITY9
+        block['rgba'] = style.rgba[filled]
+        block['emission'] = style.emission
+        block['specular'] = style.specular
+        block['shininess'] = style.shininess
+        block['camdist'] = np.linalg.norm(centres - cam_pos, axis=1)
+        block['transparent'] = style.rgba[filled, 3] < 1.0
+        return len(skin_ids), int(counts[filled].sum())
+
+
+_IDENTITY9 = np.eye(3).reshape(9)
+
+
+def _decor(block: np.ndarray, geom_type: int) -> None:
+    """The fields every particle geom shares: decor, no material, no texture, no label."""
+    block['type'] = geom_type
+    block['dataid'] = -1
+    block['objtype'] = int(mujoco.mjtObj.mjOBJ_UNKNOWN)
+    block['objid'] = -1
+    block['category'] = int(mujoco.mjtCatBit.mjCAT_DECOR)
+    block['matid'] = -1
+    block['texid'] = -1
+    block['texuniform'] = 0
+    block['texcoord'] = 0
+    block['segid'] = -1
+    block['reflectance'] = 0.0
+    block['texrepeat'] = 1.0
+    block['castshadow'] = 0
+    block['label'] = b''  # a stale label would be drawn as text over the particle
+    block['modelrbound'] = 0.0

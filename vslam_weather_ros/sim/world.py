@@ -27,6 +27,7 @@ from vslam_weather_ros.errors import SceneError
 from vslam_weather_ros.sim import textures as tx
 from vslam_weather_ros.sim.culling import GROUND_GROUP, lod_name, LOD_SWITCH_NUMERIC
 from vslam_weather_ros.sim.ground_mesh import grid_normals, Regions, tile_parts
+from vslam_weather_ros.sim.particle_skins import add_particle_skins
 from vslam_weather_ros.sim.road_pieces import road_pieces, RoadPiece
 from vslam_weather_ros.sim.static_mesh import add_mesh_geom, StaticBatcher
 from vslam_weather_ros.weather import WeatherParams
@@ -140,6 +141,7 @@ def build_world(world: str, *, seed: int, weather: WeatherParams = WeatherParams
     builder = _UrbanBuilder if world == 'urban' else _TerrainBuilder
     out = builder(seed, weather).build()
     set_offscreen_size(out.spec, width, height)
+    add_particle_skins(out.spec)  # hidden unless a weather's particles fill them
     return out
 
 

@@ -185,6 +185,28 @@ def test_simulator_poses_and_stamps_identical_across_weathers() -> None:
             assert not np.array_equal(img0, img1), weather
 
 
+def test_weather_switched_on_at_run_time_renders_as_if_built_with_it() -> None:
+    """The live node's weather change: every world carries the particle skins, so rain, snow
+    and dust switched on in a clear simulator draw exactly what a simulator built with them
+    draws (same frames, same bytes)."""
+    from vslam_weather_ros.sim.simulator import SimConfig, Simulator
+
+    weather = WeatherParams.parse('rain=0.5,snow=0.5,dust=1')
+    frames = {}
+    for name, built_with in (('switched', WeatherParams()), ('built', weather)):
+        config = SimConfig(world='urban', seed=2, weather=built_with,
+                           rig=StereoRig.paper(160, 120), max_frames=3)
+        with Simulator(config) as sim:
+            frames[name] = []
+            for frame in sim:
+                frames[name].append(frame.buffers.left_rgb.copy())
+                if name == 'switched' and frame.index == 0:
+                    sim.set_weather(weather)
+    assert not np.array_equal(frames['switched'][0], frames['built'][0])  # frame 0 was clear
+    for switched, built in zip(frames['switched'][1:], frames['built'][1:]):
+        assert np.array_equal(switched, built)
+
+
 def _backdrop(spec: mujoco.MjSpec) -> None:
     """A dark wall 12 m ahead: streaks and flakes stand out against it."""
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[12.0, 0.0, 0.0],

@@ -20,12 +20,32 @@ XML = """<mujoco><worldbody><body name="car" mocap="true" pos="3 1 0">
 ALL = WeatherParams(rain=1.0, snow=1.0, leaves=1.0, dust=1.0)
 
 
-def _model_data(time_s: float = 0.0) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    model = mujoco.MjModel.from_xml_string(XML)
+def _model_data(time_s: float = 0.0, *, skins: bool = False,
+                sun: bool = False) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The test rig over a plane; ``skins``: with the worlds' particle skins; ``sun``: with
+    the worlds' light (one directional sun with ambient)."""
+    spec = mujoco.MjSpec.from_string(XML)
+    if sun:
+        spec.worldbody.add_light(type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                                 dir=[0.45, 0.35, -0.82], ambient=[0.42, 0.44, 0.48],
+                                 diffuse=[0.7, 0.7, 0.7], specular=[0.3, 0.3, 0.3])
+    if skins:
+        add_particle_skins(spec)
+    model = spec.compile()
     data = mujoco.MjData(model)
     data.time = time_s
     mujoco.mj_forward(model, data)
     return model, data
+
+
+def _update(model: mujoco.MjModel, data: mujoco.MjData, scene: mujoco.MjvScene,
+            cam_id: int = 0) -> None:
+    """``mjv_updateScene`` for fixed camera ``cam_id``, as the renderer calls it."""
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+    cam.fixedcamid = cam_id
+    mujoco.mjv_updateScene(model, data, mujoco.MjvOption(), None, cam,
+                           mujoco.mjtCatBit.mjCAT_ALL, scene)
 
 
 def test_geom_dtype_matches_the_bindings() -> None:
@@ -83,12 +103,9 @@ def test_each_camera_gets_only_its_visible_particles_appended() -> None:
     model, data = _model_data(1.0)
     hook = ParticleHook(particles_for(ALL), seed=2)
     scene = mujoco.MjvScene(model, maxgeom=5000)
-    option, cam = mujoco.MjvOption(), mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
     counts = []
     for cam_id, name in enumerate(('left_camera', 'right_camera')):
-        cam.fixedcamid = cam_id
-        mujoco.mjv_updateScene(model, data, option, None, cam, mujoco.mjtCatBit.mjCAT_ALL, scene)
+        _update(model, data, scene, cam_id)
         before = scene.ngeom
         hook.add_geoms(scene, name, data)
         added = geom_view(scene)[before:scene.ngeom]
@@ -141,32 +158,8 @@ def test_rain_lines_are_centred_on_the_drop_with_projected_width() -> None:
     assert width[np.argmin(depth)] >= width[np.argmax(depth)]
 
 
-def _skinned_model_data(time_s: float = 0.0, *,
-                        sun: bool = False) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    spec = mujoco.MjSpec.from_string(XML)
-    if sun:  # the worlds' light: one directional sun with ambient
-        spec.worldbody.add_light(type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-                                 dir=[0.45, 0.35, -0.82], ambient=[0.42, 0.44, 0.48],
-                                 diffuse=[0.7, 0.7, 0.7], specular=[0.3, 0.3, 0.3])
-    add_particle_skins(spec)
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    data.time = time_s
-    mujoco.mj_forward(model, data)
-    return model, data
-
-
-def _update(model: mujoco.MjModel, data: mujoco.MjData, scene: mujoco.MjvScene,
-            cam_id: int = 0) -> None:
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-    cam.fixedcamid = cam_id
-    mujoco.mjv_updateScene(model, data, mujoco.MjvOption(), None, cam,
-                           mujoco.mjtCatBit.mjCAT_ALL, scene)
-
-
 def test_particle_skins_are_hidden_until_filled() -> None:
-    model, data = _skinned_model_data()
+    model, data = _model_data(skins=True)
     plain, plain_data = _model_data()
     assert ParticleSkins.of(plain) is None
     skins = ParticleSkins.of(model)
@@ -181,7 +174,8 @@ def test_particle_skins_are_hidden_until_filled() -> None:
 def test_rain_snow_dust_fill_skins_and_leaves_stay_geoms() -> None:
     """Same visible particles either way; one skin geom per filled skin instead of one each."""
     counts, scenes = {}, {}
-    for name, (model, data) in (('geoms', _model_data(1.0)), ('skins', _skinned_model_data(1.0))):
+    for name, (model, data) in (('geoms', _model_data(1.0)),
+                                ('skins', _model_data(1.0, skins=True))):
         hook = ParticleHook(particles_for(ALL), seed=2)
         scene = mujoco.MjvScene(model, maxgeom=5000)
         _update(model, data, scene)
@@ -210,7 +204,7 @@ def test_rain_snow_dust_fill_skins_and_leaves_stay_geoms() -> None:
 
 
 def test_rain_quads_face_the_camera_centred_on_drops_with_line_width() -> None:
-    model, data = _skinned_model_data(0.7)
+    model, data = _model_data(0.7, skins=True)
     species = particles_for(WeatherParams(rain=1.0))
     hook = ParticleHook(species, seed=4, fx_px=400.0)
     scene = mujoco.MjvScene(model, maxgeom=100)
@@ -240,7 +234,7 @@ def test_rain_quads_face_the_camera_centred_on_drops_with_line_width() -> None:
 
 
 def test_unlit_style_gives_the_line_colour_back_through_the_lights() -> None:
-    model, data = _skinned_model_data(sun=True)
+    model, data = _model_data(skins=True, sun=True)
     scene = mujoco.MjvScene(model, maxgeom=50)
     _update(model, data, scene)
     rgba = np.array([0.82, 0.84, 0.88, 0.4], np.float32)

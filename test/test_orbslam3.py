@@ -39,6 +39,8 @@ SMALL = voc.VocabularyParams(k=8, levels=3, worlds=('urban',), pairs_per_world=6
                              height=600)
 FRAMES = 90
 SIZE = (400, 300)
+#: Frames tracked before a loss: enough keyframes (>= 10) for a new map rather than a reset.
+TRACKED_FIRST = 80
 
 
 @pytest.fixture(scope='module')
@@ -219,6 +221,34 @@ def test_orbslam3_runs_without_loop_closing(small_vocabulary: Path, sequence: Pa
 
 
 @needs_orbslam3
+def test_a_new_map_is_dated_at_the_frame_that_made_it(small_vocabulary: Path,
+                                                      sequence: Path) -> None:
+    """Map events are judged by their frames (issue 9: merges onto far maps), so a line must
+    be read at the frame that printed it: the first map at frame 0, the map ORB-SLAM3 makes
+    after a loss at the frame where tracking starts over (black frames 0.2 s apart pass its
+    5 s of RECENTLY_LOST in 16 frames; measured: ``NO_IMAGES_YET`` at that frame)."""
+    from vslam_weather_ros.slam.orbslam3_log import MapEvent, NEW_MAP
+    from vslam_weather_ros.slam.orbslam3_runner import Orbslam3Process, to_gray
+
+    seq = open_sequence(sequence)
+    black = np.zeros(SIZE[::-1], np.uint8)
+    states: list[str] = []
+    with Orbslam3Process(small_vocabulary, seq.rig, 30.0) as proc:
+        for i in range(TRACKED_FIRST):
+            left, right = seq.read_images(i)
+            states.append(proc.track(i, int(seq.stamps_ns[i]), to_gray(left),
+                                     to_gray(right)).state)
+        for i in range(TRACKED_FIRST, TRACKED_FIRST + 40):
+            stamp = int(seq.stamps_ns[TRACKED_FIRST - 1]) + (i - TRACKED_FIRST + 1) * 200_000_000
+            states.append(proc.track(i, stamp, black, black).state)
+        events = [e for e in proc.map_log.events if e.kind == NEW_MAP]
+        proc.close()
+    assert states[TRACKED_FIRST - 1] == 'OK' and states[TRACKED_FIRST] == 'RECENTLY_LOST', states
+    restart = next(i for i in range(TRACKED_FIRST, len(states)) if states[i] != 'RECENTLY_LOST')
+    assert events == [MapEvent(0, NEW_MAP, 0), MapEvent(restart, NEW_MAP, 1)], (events, states)
+
+
+@needs_orbslam3
 def test_the_sim3_guard_is_preloaded_unless_switched_off(small_vocabulary: Path,
                                                          sequence: Path) -> None:
     """Guarded where it can be built (it changes nothing but the abort: test_sim3_guard);
@@ -380,6 +410,7 @@ def test_sweep_scores_the_median_of_runs(small_vocabulary: Path, sequence: Path,
     assert all(r['frames'] == 30 and r['crash'] == '' for r in runs)
     # loops are dated and judged against the route in every run (none on 30 frames)
     assert all(r['loop_frames'] == [] and r['false_loop_frames'] == [] for r in runs), runs
+    assert all(r['map_events'] == [[0, 'new_map', 0]] for r in runs), runs
     assert 'median of 3 runs' in row['note'] and row['crash'] == '', row
     assert row['status'] == 'ok' and row['paper_metric_m'] < 0.1, row
     assert row['ms_per_frame'] > 0 and row['loops'] == 0 and row['false_loops'] == 0

@@ -21,7 +21,8 @@ import textwrap
 import pytest
 
 from vslam_weather_ros.slam import sim3_guard
-from vslam_weather_ros.slam.orbslam3_runner import log_events, orbslam3_available
+from vslam_weather_ros.slam.orbslam3_log import log_events
+from vslam_weather_ros.slam.orbslam3_runner import orbslam3_available
 
 needs_cc = pytest.mark.skipif(not (os.environ.get('CC') or shutil.which('cc')),
                               reason='no C compiler (cc) to build the guard')
@@ -118,9 +119,10 @@ def test_rescues_are_counted_from_the_log(tmp_path: Path) -> None:
     log = tmp_path / 'orbslam3.log'
     log.write_text('Creation of new map with id: 0\n'
                    f'{sim3_guard.RESCUE_LINE}: degenerate sample (spread 0 m / 24.3 m) skipped\n'
-                   'Loop detected!\n'
+                   '*Loop detected\n'
                    f'{sim3_guard.RESCUE_LINE}: degenerate sample (spread 0 m / 47.2 m) skipped\n')
-    assert log_events(log) == {'new_maps': 0, 'loops': 1, 'resets': 0, 'sim3_rescues': 2}
+    assert log_events(log) == {'new_maps': 0, 'loops': 1, 'merges': 0, 'resets': 0,
+                               'sim3_rescues': 2}
 
 
 @needs_cc

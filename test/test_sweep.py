@@ -319,6 +319,21 @@ def test_resume_with_retries_reruns_only_rows_where_a_run_crashed(tmp_path: Path
     assert kept(fine, replace(retrying, runs=5)) is None  # other settings still rerun
 
 
+def test_the_row_note_tells_loops_from_merges_and_names_the_false_ones() -> None:
+    stats = {'lost': 1160, 'new_maps': 9, 'loops': 2, 'loop_frames': [2790],
+             'merge_frames': [2861], 'false_loop_frames': [2861],
+             'map_events': [[0, 'new_map', 0], [2508, 'new_map', 8], [2790, 'loop', None],
+                            [2861, 'merge', 1]]}
+    note, fields = sweep._orbslam3_row_fields(stats)
+    assert ('2 loop/merge detections: loops at frames 2790; merges at frames 2861 (into map 1)'
+            ' (false: 2861, no place seen before near)') in note, note
+    assert fields['loops'] == 2 and fields['false_loops'] == 1
+    # a run from before merges were told apart dated both as loops
+    old = {'lost': 0, 'loops': 2, 'loop_frames': [1290, 2790], 'false_loop_frames': [1290]}
+    assert '2 loop/merge detections at frames 1290, 2790 (false: 1290,' in \
+        sweep._orbslam3_row_fields(old)[0]
+
+
 def test_rows_saved_before_a_new_row_field_still_load(tmp_path: Path) -> None:
     """A row field added later (``false_loops``) must not make every saved row a rerun."""
     from vslam_weather_ros.evaluation.row_store import load_saved, save_row

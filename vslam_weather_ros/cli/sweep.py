@@ -41,7 +41,7 @@ from vslam_weather_ros.errors import (
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig
 from vslam_weather_ros.evaluation.pattern import other_runs_crashed
 from vslam_weather_ros.evaluation.report import atomic_write_text, json_safe, write_report
-from vslam_weather_ros.evaluation.revisits import false_loops
+from vslam_weather_ros.evaluation.revisits import false_loops, false_merges
 from vslam_weather_ros.evaluation.row_store import (load_saved, save_row,
                                                     settings_changes)
 from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
@@ -229,10 +229,11 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
     Beside the final trajectory (scored in the row) the per-frame poses as tracked go to
     ``estimate_online.txt`` with their paper metric in ``orbslam3.json``: a large final error
     with a small online one is a (false) loop closure, not drift.  The stats name the frames
-    of the loop detections no revisit explains (``false_loop_frames``,
-    :mod:`~vslam_weather_ros.evaluation.revisits`).
+    of the loops no revisit explains and of the merges into a map with no place in common
+    (``false_loop_frames``, :mod:`~vslam_weather_ros.evaluation.revisits`).
     """
-    from vslam_weather_ros.slam.orbslam3_runner import ChildFailure, run_sequence
+    from vslam_weather_ros.slam.orbslam3_log import LOOP
+    from vslam_weather_ros.slam.orbslam3_runner import ChildFailure, run_sequence, TRACKED
 
     try:
         run, rig = run_sequence(path, vocabulary, max_frames=options.max_frames,
@@ -247,7 +248,10 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
         return None, stats
     stats = run.stats()
     gt = ground_truth(path, options.max_frames)
-    stats['false_loop_frames'] = false_loops(gt.positions_m, run.loop_frames)
+    tracked = [state == TRACKED for state in run.states]
+    stats['false_loop_frames'] = sorted(
+        false_loops(gt.positions_m, run.event_frames(LOOP))
+        + false_merges(gt.positions_m, tracked, run.map_events))
     online = run.trajectory(rig, online=True)
     if online is not None:
         write_tum(work_dir / 'estimate_online.txt', online)
@@ -387,13 +391,22 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
 
 
 def _loop_detail(stats: dict) -> str:
-    """`` at frames 1290, 2790 (false: 1290, no revisit)`` where the run dated its loops."""
-    frames, false = stats.get('loop_frames'), stats.get('false_loop_frames')
-    if not frames:
-        return ''
-    text = f' at frames {", ".join(map(str, frames))}'
-    if false:
-        text += f' (false: {", ".join(map(str, false))}, no earlier place near)'
+    """``: loops at frames 2790; merges at frames 2861 (into map 1) (false: 2861, ...)``.
+
+    Runs made before loops and merges were told apart (no ``map_events``) dated both in
+    ``loop_frames``: `` at frames ...``.
+    """
+    loops, false = stats.get('loop_frames') or [], stats.get('false_loop_frames')
+    if 'map_events' in stats:
+        merges = [f'{frame}' + (f' (into map {into})' if into is not None else '')
+                  for frame, kind, into in stats['map_events'] if kind == 'merge']
+        parts = ([f'loops at frames {", ".join(map(str, loops))}'] if loops else []) + \
+            ([f'merges at frames {", ".join(merges)}'] if merges else [])
+        text = ': ' + '; '.join(parts) if parts else ''
+    else:
+        text = f' at frames {", ".join(map(str, loops))}' if loops else ''
+    if text and false:
+        text += f' (false: {", ".join(map(str, false))}, no place seen before near)'
     return text
 
 

@@ -13,6 +13,13 @@ least :attr:`RevisitCriterion.min_path_gap_m` of driving behind (so the overlap 
 seconds of driving does not count as a revisit).  Heading is ignored on purpose: a loop seen
 from the other direction is rare for forward cameras but not impossible, and calling a right
 loop false would hide the real ones.
+
+A merge (:func:`false_merges`) joins two of ORB-SLAM3's maps after a tracking loss; ORB-SLAM3
+names the map it merged into, so the test there is whether the two maps have a place in
+common: some frame tracked into one within :attr:`RevisitCriterion.radius_m` of some frame
+tracked into the other.  No driving gap: the usual right merge is onto the stretch mapped
+just before the loss.  Whole maps rather than the merge's dated frame, because a merge is
+read late (:mod:`vslam_weather_ros.slam.orbslam3_log`).
 """
 
 from __future__ import annotations
@@ -21,6 +28,8 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+
+from vslam_weather_ros.slam.orbslam3_log import MapEvent, MERGE, NEW_MAP
 
 
 @dataclass(frozen=True)
@@ -56,3 +65,58 @@ def false_loops(positions_m: np.ndarray, loop_frames: Sequence[int],
     count = len(np.asarray(positions_m).reshape(-1, 3))
     return [int(f) for f in loop_frames
             if 0 <= f < count and not is_revisit(positions_m, int(f), criterion)]
+
+
+def false_merges(positions_m: np.ndarray, tracked: Sequence[bool], events: Sequence[MapEvent],
+                 criterion: RevisitCriterion = RevisitCriterion()) -> list[int]:
+    """The frames of the merges in ``events`` that join two maps with no place in common.
+
+    ``tracked[i]``: frame ``i`` was tracked (its pose belongs to the map active then);
+    ``events`` in log order.  A merge whose target map is unknown (no ``Change to map`` line,
+    e.g. a crash mid-merge) is judged as a loop (:func:`is_revisit`).
+    """
+    pos = np.asarray(positions_m, dtype=float).reshape(-1, 3)
+    count = min(len(pos), len(tracked))
+    owner = np.full(count, -1, dtype=np.int64)   # id of the map each frame was tracked into
+    merged_into: dict[int, int] = {}
+
+    def root(map_id: int) -> int:
+        while map_id in merged_into:
+            map_id = merged_into[map_id]
+        return map_id
+
+    is_tracked = np.asarray(tracked[:count], dtype=bool)
+    active, labelled, unnamed = -1, 0, -2
+    out: list[int] = []
+    for event in events:
+        end = min(max(event.frame, labelled), count)
+        owner[labelled:end] = active
+        labelled = end
+        if event.kind == NEW_MAP:
+            if event.map_id is None:  # an id we could not read: a map of its own
+                active, unnamed = unnamed, unnamed - 1
+            else:
+                active = event.map_id
+        elif event.kind == MERGE and 0 <= event.frame < count:
+            if event.map_id is None:
+                if not is_revisit(pos, event.frame, criterion):
+                    out.append(event.frame)
+                continue
+            roots = np.array([root(int(m)) for m in owner[:labelled]], dtype=np.int64)
+            ours = pos[:labelled][is_tracked[:labelled] & (roots == root(active))]
+            theirs = pos[:labelled][is_tracked[:labelled] & (roots == root(event.map_id))]
+            if not _any_within(ours, theirs, criterion.radius_m):
+                out.append(event.frame)
+            if root(active) != root(event.map_id):
+                merged_into[root(active)] = root(event.map_id)
+            active = event.map_id
+    return out
+
+
+def _any_within(a: np.ndarray, b: np.ndarray, radius_m: float, chunk: int = 512) -> bool:
+    """Whether some point of ``a`` is within ``radius_m`` of some point of ``b``."""
+    for start in range(0, len(a), chunk):
+        d2 = ((a[start:start + chunk, None, :] - b[None, :, :]) ** 2).sum(axis=-1)
+        if d2.size and d2.min() <= radius_m ** 2:
+            return True
+    return False

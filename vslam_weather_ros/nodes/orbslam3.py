@@ -346,8 +346,8 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
                     self._fail(failure, f'tracking failure (stamp {stamp_ns} ns)')
                 return
             self.frames += 1
-            if len(self._proc.loop_frames) > self._loops_said:  # the poses may jump from here on
-                self._loops_said = len(self._proc.loop_frames)
+            if self._proc.map_log.detections > self._loops_said:  # poses may jump from here on
+                self._loops_said = self._proc.map_log.detections
                 self.get_logger().warning(f'ORB-SLAM3 detected a loop/merge at frame '
                                           f'{reply.index} (stamp {stamp_ns} ns)')
             if reply.state != self.state:

@@ -38,14 +38,12 @@ import numpy as np
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.pipes import pipe_errors_not_fatal
+from vslam_weather_ros.slam.orbslam3_log import (
+    log_events, LogWatcher, LOOP, MapEvent, MapEventLog, MERGE)
 
 #: States ORB-SLAM3 reports (``Tracking::eTrackingState``).
 TRACKED = 'OK'
 NOT_STARTED = ('SYSTEM_NOT_READY', 'NO_IMAGES_YET', 'NOT_INITIALIZED')
-#: Lines of ORB-SLAM3's log that mark map events (counted in the results).
-NEW_MAP_LINE = 'Creation of new map with id'
-LOOP_LINES = ('Loop detected', 'Merge detected')
-RESET_LINE = 'Reseting active map'
 
 
 def orbslam3_available() -> str | None:
@@ -56,39 +54,6 @@ def orbslam3_available() -> str | None:
         return ('the optional ORB-SLAM3 back-end is not installed: run ./scripts/setup '
                 '--with-orbslam3 (installs orbslam3-python, GPL-3)')
     return None
-
-
-class LogWatcher:
-    """New complete lines of ORB-SLAM3's log since the last look, to date its map events.
-
-    The log counts loops and new maps only in total; which frame was being tracked when a
-    line appeared tells a loop closed at the end of the route (a real revisit) from one closed
-    mid-route (a false loop: urban_fog_75, 2026-12-21).  ORB-SLAM3 ends these lines with
-    ``endl`` (a flush), so a line is in the file by the time the next frame's answer comes;
-    its loop closing runs in its own thread a few keyframes behind tracking, so the frame is
-    the one tracked when the event was printed, not the keyframe that caused it.
-    """
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._offset = 0
-        self._partial = b''
-
-    def new_lines(self) -> list[str]:
-        try:
-            with open(self.path, 'rb') as f:
-                f.seek(self._offset)
-                data = f.read()
-        except OSError:
-            return []
-        self._offset += len(data)
-        *lines, self._partial = (self._partial + data).split(b'\n')
-        return [ln.decode(errors='replace') for ln in lines]
-
-
-def loop_lines(lines: Sequence[str]) -> int:
-    """How many of ``lines`` report a loop or merge detection."""
-    return sum(any(marker in ln for marker in LOOP_LINES) for ln in lines)
 
 
 class ChildFailure(VslamWeatherError):
@@ -194,8 +159,9 @@ class Orbslam3Process:
         self.frames_sent = 0
         self.last_index: int | None = None
         self.events: dict[str, int] = {}
-        #: Frame being tracked when each loop/merge detection was printed (:class:`LogWatcher`).
-        self.loop_frames: list[int] = []
+        #: ORB-SLAM3's map events, dated by the frame tracked when they were read
+        #: (:mod:`.orbslam3_log`).
+        self.map_log = MapEventLog()
         self._watcher = LogWatcher(self.log_path)
         self.info: dict = {}
         if wait:
@@ -280,13 +246,9 @@ class Orbslam3Process:
         self.frames_sent += 1
         self.last_index = index
         _, got, state, pose, keyframes, ms = self._expect('frame', self.frame_timeout_s, index)
-        self._date_loops(index)
+        self.map_log.feed(self._watcher.new_lines(), index)
         T_cw = np.asarray(pose).reshape(4, 4) if pose is not None else None  # noqa: N806
         return FrameReply(got, int(stamp_ns), state, T_cw, keyframes, ms)
-
-    def _date_loops(self, frame: int | None) -> None:
-        if frame is not None:
-            self.loop_frames += [frame] * loop_lines(self._watcher.new_lines())
 
     def finish(self, timeout_s: float = 120.0) -> list[tuple[float, np.ndarray | None]]:
         """The final trajectory ``[(t_s, T_cw)]``; then the child shuts ORB-SLAM3 down."""
@@ -309,7 +271,8 @@ class Orbslam3Process:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        self._date_loops(self.last_index)  # printed after the last answer (final closures)
+        if self.last_index is not None:  # printed after the last answer (final closures)
+            self.map_log.feed(self._watcher.new_lines(), self.last_index)
         self.events = log_events(self.log_path)
         return self.proc.returncode
 
@@ -336,23 +299,6 @@ def _say_once(message: str) -> None:
         print(f'warning: {message}', file=sys.stderr, flush=True)
 
 
-def log_events(path: Path) -> dict[str, int]:
-    """Map events ORB-SLAM3 printed: new maps (after the first), loops/merges, resets.
-
-    Also the degenerate Sim3 samples the guard skipped (``sim3_rescues``): each one would have
-    ended an unguarded run.
-    """
-    from vslam_weather_ros.slam.sim3_guard import RESCUE_LINE
-
-    try:
-        text = path.read_text(errors='replace')
-    except OSError:
-        return {'new_maps': 0, 'loops': 0, 'resets': 0, 'sim3_rescues': 0}
-    return {'new_maps': max(0, text.count(NEW_MAP_LINE) - 1),
-            'loops': loop_lines(text.splitlines()),
-            'resets': text.count(RESET_LINE), 'sim3_rescues': text.count(RESCUE_LINE)}
-
-
 # --------------------------------------------------------------------------- offline runs
 
 @dataclass
@@ -367,8 +313,8 @@ class Orbslam3Run:
     process_ms: list[float] = field(default_factory=list)
     failure: ChildFailure | None = None
     events: dict[str, int] = field(default_factory=dict)
-    #: Frame tracked when each loop/merge detection was printed (:class:`LogWatcher`).
-    loop_frames: list[int] = field(default_factory=list)
+    #: ORB-SLAM3's map events, dated (:mod:`.orbslam3_log`).
+    map_events: list[MapEvent] = field(default_factory=list)
     wall_s: float = 0.0
     guarded: bool = False  # the Sim3 abort guard was preloaded (:mod:`.sim3_guard`)
 
@@ -429,13 +375,17 @@ class Orbslam3Run:
             'crash': str(self.failure) if self.failure else '',
             'crash_frame': self.failure.frame if self.failure else None,
             'final_trajectory': self.final_T_cw is not None, **self.events,
-            'loop_frames': list(self.loop_frames), 'sim3_guard': self.guarded,
+            'loop_frames': self.event_frames(LOOP), 'merge_frames': self.event_frames(MERGE),
+            'map_events': [e.as_list() for e in self.map_events], 'sim3_guard': self.guarded,
             'wall_s': self.wall_s}
+
+    def event_frames(self, kind: str) -> list[int]:
+        return [e.frame for e in self.map_events if e.kind == kind]
 
     def summary(self) -> str:
         ev = self.events
-        dated = f' (at frames {", ".join(map(str, self.loop_frames))})' \
-            if self.loop_frames else ''
+        frames = sorted(self.event_frames(LOOP) + self.event_frames(MERGE))
+        dated = f' (at frames {", ".join(map(str, frames))})' if frames else ''
         text = (f'{self.frames} frames, {self.tracked} tracked, {self.lost} lost, '
                 f'{ev.get("new_maps", 0)} new maps, {ev.get("loops", 0)} loops{dated}, '
                 f'{self.ms_per_frame:.1f} ms/frame')
@@ -520,7 +470,7 @@ def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | 
             if proc is not None:
                 proc.close()
                 run.events = proc.events
-                run.loop_frames = proc.loop_frames
+                run.map_events = list(proc.map_log.events)
                 proc.cleanup()
     run.wall_s = time.perf_counter() - t0
     return run, seq.rig

@@ -108,9 +108,9 @@ def map_events(lines: Iterable[str], frame: int = 0) -> list[MapEvent]:
 class LogWatcher:
     """New complete lines of ORB-SLAM3's log since the last look, to date its map events.
 
-    ORB-SLAM3 ends these lines with ``endl`` (a flush), so a line of the tracking thread is in
-    the file by the time that frame's answer comes (measured: every ``Fail to track local
-    map!`` of a run of lost frames was read at its own frame).
+    A line of the tracking thread is in the file by the time that frame's answer comes
+    (measured: every ``Fail to track local map!`` of a run of lost frames, and the new map
+    after them, was read at its own frame); the merges of 2026-12-21 were not (above).
     """
 
     def __init__(self, path: Path) -> None:

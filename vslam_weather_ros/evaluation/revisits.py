@@ -18,8 +18,8 @@ A merge (:func:`false_merges`) joins two of ORB-SLAM3's maps after a tracking lo
 names the map it merged into, so the test there is whether the two maps have a place in
 common: some frame tracked into one within :attr:`RevisitCriterion.radius_m` of some frame
 tracked into the other.  No driving gap: the usual right merge is onto the stretch mapped
-just before the loss.  Whole maps rather than the merge's dated frame, because a merge is
-read late (:mod:`vslam_weather_ros.slam.orbslam3_log`).
+just before the loss.  Whole maps rather than the merge's frame: what a merge matched is some
+keyframe of each map, not the place where it was read.
 """
 
 from __future__ import annotations

@@ -76,10 +76,6 @@ def serve(conn: Connection, vocabulary: str, settings: str) -> int:
         return 1
     conn.send(('ready', {'version': getattr(orbslam3, '__version__', '?'), 'pid': os.getpid()}))
     ok_state = orbslam3.TrackingState.OK
-    # The parent dates ORB-SLAM3's map events by the frame after which it reads them, so what
-    # ORB-SLAM3's threads printed goes to the log before each answer, flushed or not (merges
-    # were read ~176 frames after their effect on 2026-12-21; the cause is not established).
-    flush_c_stdio = ctypes.CDLL(None).fflush
     while True:
         try:
             msg = conn.recv()
@@ -101,7 +97,6 @@ def serve(conn: Connection, vocabulary: str, settings: str) -> int:
         state = system.get_tracking_state()
         pose = _pose16(system.get_frame_pose()) if state == ok_state else None
         keyframes = int(system.get_map_info().num_keyframes)
-        flush_c_stdio(None)
         conn.send(('frame', index, str(state).rsplit('.', 1)[-1], pose, keyframes, ms))
 
 

@@ -6,17 +6,17 @@ active map into an earlier one (``*Merge detected`` ... ``Change to map with id:
 as the run goes (:class:`LogWatcher`, after each frame's answer), they say *when*; a merge's
 ``Change to map`` line also says *with which map*, which is what tells a merge onto the
 stretch just mapped from a merge onto a place 600 m back (terrain_fog_50, 2026-12-21: the
-median run merged its map of path 644-701 m into map 1, path 39-80 m; see
+median run merged its map of path 681-728 m into map 1, path 80-122 m; see
 :func:`vslam_weather_ros.evaluation.revisits.false_merges`).
 
 Only the lines of a decision count: ``PR: Loop detected with Reffine Sim3`` is one of the three
 consecutive confirmations a loop needs, not a loop.
 
-The date is the frame tracked when the parent read the line, not the keyframe that caused it:
-loop closing runs in its own thread behind tracking.  For merges the lag was large: in
-terrain_fog_50 the tracked poses jumped into the merged map's frame 174-177 frames (6 s)
-before the parent read ``*Merge detected`` (3 of 3 merges).  A judgement of a merge therefore
-uses whole maps, not the dated frame alone.
+The date is the frame tracked when the parent read the line.  Lines of the tracking thread
+(``Creation of new map``) come with the frame that printed them; loop closing runs in its own
+thread a few keyframes behind tracking, yet its merges were read at the frame where the
+tracked poses jumped into the merged map's frame (2221, 2857 / 2859, 2861 / 2862 in
+terrain_fog_50).
 """
 
 from __future__ import annotations
@@ -108,9 +108,10 @@ def map_events(lines: Iterable[str], frame: int = 0) -> list[MapEvent]:
 class LogWatcher:
     """New complete lines of ORB-SLAM3's log since the last look, to date its map events.
 
-    A line of the tracking thread is in the file by the time that frame's answer comes
-    (measured: every ``Fail to track local map!`` of a run of lost frames, and the new map
-    after them, was read at its own frame); the merges of 2026-12-21 were not (above).
+    ORB-SLAM3 ends its lines with ``endl`` (a flush): a line is in the file by the time the
+    frame's answer comes (measured: each ``Fail to track local map!`` of a run of lost frames
+    grew the file at its frame, and each new map was read one frame before its first tracked
+    pose).
     """
 
     def __init__(self, path: Path) -> None:

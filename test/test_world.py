@@ -351,6 +351,32 @@ def test_centre_dashes_keep_one_per_10_m_but_no_fixed_period() -> None:
     assert paint[along].max() - paint[along].min() > 0.15
 
 
+def test_field_trees_are_not_stamped_copies() -> None:
+    """In fog a terrain tree is a grey silhouette; as one ellipsoid of fixed proportions
+    (two shapes, scaled by height) trees 600 m apart matched in 7-8 RANSAC inliers and
+    ORB-SLAM3 merged the two places (terrain_fog_50, 2026-12-21; issue 9).
+
+    The merged meshes keep centres: each trunk's centre gives the tree's height (the trunk
+    spans from 2 m under the ground to half the height), so the lowest crown piece's height
+    over the ground, as a share of the tree's, is its proportion; stamped, it was 0.60 or
+    0.62 on every tree and every tree had one piece.
+    """
+    ws, _ = _compiled('terrain', seed=0)
+    trunks = ws.contents['bark']
+    crowns = np.concatenate([ws.contents['needle'], ws.contents['leaf']])
+    shares, pieces = [], []
+    for x, y, zc in trunks:
+        ground = float(ws.ground_height_flu(np.array([x]), np.array([y]))[0])
+        height = 4.0 * (zc - ground + 1.0)
+        mine = crowns[np.hypot(crowns[:, 0] - x, crowns[:, 1] - y) < 0.3 * height]
+        assert len(mine), (x, y)
+        shares.append((mine[:, 2].min() - ground) / height)
+        pieces.append(len(mine))
+    assert len(trunks) == 24
+    assert len(set(np.round(shares, 3))) >= 20 and np.ptp(shares) > 0.1, shares
+    assert len(set(pieces)) >= 3, pieces
+
+
 def test_street_furniture_stands_on_no_lattice_along_the_street() -> None:
     """On their 9 m slots' centres the street lights, signs and trees of a street made views
     of it far apart one place for ORB-SLAM3 in fog (a false loop in 3 of 5 runs of

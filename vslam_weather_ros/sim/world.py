@@ -1237,14 +1237,40 @@ class _TerrainBuilder(_Builder):
             if _distance_to_legs(np.array(x), np.array(y), self.legs) < 12.0:
                 continue
             z = float(self.height_at(np.array([x]), np.array([y]))[0])
-            h = rng.uniform(6.0, 11.0)
-            # The trunk reaches 2 m into the ground: far LOD tiles sit up to 1.6 m lower.
-            self.geom('cylinder', (0.25, h * 0.25 + 1.0, 0), (x, y, z + h * 0.25 - 1.0),
-                      material='bark')
-            if rng.uniform() < 0.5:   # conifer
-                self.geom('ellipsoid', (h * 0.14, h * 0.14, h * 0.45), (x, y, z + h * 0.6),
-                          material='needle')
-            else:
-                self.geom('ellipsoid', (h * 0.28, h * 0.28, h * 0.36), (x, y, z + h * 0.62),
-                          material='leaf')
+            self.field_tree(rng, x, y, z, rng.uniform(6.0, 11.0))
             trees += 1
+
+    def field_tree(self, rng: np.random.Generator, x: float, y: float, z: float,
+                   h: float) -> None:
+        """A lone conifer or broadleaf of its own shape: tiers or crowns, each drawn.
+
+        In fog a tree is a grey silhouette; two stamped shapes (one ellipsoid per tree, fixed
+        proportions, scaled by height) let ORB-SLAM3 take trees 600 m apart for one place
+        (terrain_fog_50, 2026-12-21: a false merge, 7-8 inliers between the two views, all on
+        tree outlines; ``scripts/place_matches``).
+        """
+        # The trunk reaches 2 m into the ground: far LOD tiles sit up to 1.6 m lower.
+        self.geom('cylinder', (0.25 * rng.uniform(0.8, 1.25), h * 0.25 + 1.0, 0),
+                  (x, y, z + h * 0.25 - 1.0), material='bark')
+        if rng.uniform() < 0.5:   # conifer: 1-3 tiers, narrowing upwards
+            base = h * rng.uniform(0.35, 0.5)
+            for k in range(int(rng.integers(1, 4))):
+                width = h * rng.uniform(0.1, 0.18) * (1.0 - 0.22 * k)
+                half = h * rng.uniform(0.2, 0.42) / (1.0 + 0.35 * k)
+                off = rng.uniform(-0.25, 0.25, 2)
+                self.geom('ellipsoid', (width * rng.uniform(0.8, 1.2), width, half),
+                          (x + off[0], y + off[1], z + base + half),
+                          material='needle', quat=_yaw_quat(rng.uniform(0, 6.28)))
+                base += half * rng.uniform(0.8, 1.3)
+        else:                     # broadleaf: a crown of drawn proportions, 0-2 more
+            r = h * rng.uniform(0.22, 0.32)
+            size = r * np.array([rng.uniform(0.8, 1.25), rng.uniform(0.8, 1.25),
+                                 rng.uniform(0.85, 1.4)])
+            self.geom('ellipsoid', tuple(size), (x, y, z + h * rng.uniform(0.5, 0.66)),
+                      material='leaf', quat=_yaw_quat(rng.uniform(0, 6.28)))
+            for _ in range(int(rng.choice(3, p=(0.35, 0.45, 0.2)))):
+                off = rng.uniform(-0.7, 0.7, 2) * r
+                k = rng.uniform(0.45, 0.8)
+                self.geom('ellipsoid', (r * k, r * k * rng.uniform(0.8, 1.2), r * k * 1.1),
+                          (x + off[0], y + off[1], z + h * rng.uniform(0.55, 0.8)),
+                          material='leaf', quat=_yaw_quat(rng.uniform(0, 6.28)))

@@ -73,7 +73,11 @@ def test_ci_flow_with_the_nodes_started_directly(data_root: Path, tmp_path: Path
     try:
         player = subprocess.run([str(installed_executable('player')), '--seq', 'urban_default',
                                  '--data-root', str(data_root), '--rate', '0.5',
-                                 '--wait-for-subscribers', '1'], capture_output=True,
+                                 '--wait-for-subscribers', '1', '--wait-for-topics',
+                                 # as play_with_slam: the recorder too (7 of 45 poses
+                                 # recorded without it, under load, 2026-12-21)
+                                 '/stereo/left/image_raw,/stereo/right/image_raw,'
+                                 '/ground_truth/odom'], capture_output=True,
                                 text=True, env=ros_env, timeout=180)
         assert player.returncode == 0, player.stderr
         time.sleep(3.0)  # play_with_slam's slam_settle_s

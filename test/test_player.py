@@ -443,3 +443,15 @@ def test_config_yaml_mirrors_player_defaults() -> None:
     params = yaml.safe_load((ROOT / 'config' / 'player.yaml').read_text())
     params = params['player']['ros__parameters']
     assert params == {f.name: f.default for f in fields(PlayerConfig)}
+
+
+def test_every_waiting_parameter_has_its_flag() -> None:
+    """play_with_slam makes the player wait for the recorder's topic too (``wait_for_topics``);
+    a CI script starting the nodes directly needs the same from the command line."""
+    from vslam_weather_ros.nodes.player import build_parser, cli_overrides
+
+    args = build_parser().parse_args(['--seq', 'x', '--wait-for-subscribers', '1',
+                                      '--wait-for-topics', '/ground_truth/odom'])
+    given = {p.name: p.value for p in cli_overrides(args)}
+    assert given['wait_for_subscribers'] == 1
+    assert given['wait_for_topics'] == '/ground_truth/odom'

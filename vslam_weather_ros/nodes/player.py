@@ -168,6 +168,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--wait-for-subscribers', type=_count(0), metavar='N',
                    help='hold the first frame until N subscribers are matched (on every '
                    'topic that has any)')
+    p.add_argument('--wait-for-topics', metavar='A,B', help='with --wait-for-subscribers: '
+                   'these topics must have the subscribers too, even before anyone subscribes '
+                   'them (a recorder that starts after the SLAM node)')
     p.add_argument('--restamp', action='store_const', const=True,
                    help='stamp messages with the time of publication')
     p.add_argument('--prefetch', type=_count(1), metavar='N', help='frames decoded ahead')

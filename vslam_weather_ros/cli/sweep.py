@@ -49,6 +49,7 @@ from vslam_weather_ros.evaluation.trajectory import (
     read_bag, read_native_ground_truth, Trajectory, write_tum)
 from vslam_weather_ros.render_host import current_render_host, RenderHost
 from vslam_weather_ros.sim.code_digest import weather_code_digest, world_code_digest
+from vslam_weather_ros.slam.orbslam3_log import LOOP, MapEvent, MERGE
 
 PROG = 'sweep'
 REPORT_FILES = ('sweep.md', 'sweep.csv', 'sweep.png', 'sweep.json')
@@ -232,7 +233,6 @@ def run_orbslam3(path: Path, work_dir: Path, vocabulary: Path,
     of the loops no revisit explains and of the merges into a map with no place in common
     (``false_loop_frames``, :mod:`~vslam_weather_ros.evaluation.revisits`).
     """
-    from vslam_weather_ros.slam.orbslam3_log import LOOP
     from vslam_weather_ros.slam.orbslam3_runner import ChildFailure, run_sequence, TRACKED
 
     try:
@@ -398,8 +398,8 @@ def _loop_detail(stats: dict) -> str:
     """
     loops, false = stats.get('loop_frames') or [], stats.get('false_loop_frames')
     if 'map_events' in stats:
-        merges = [f'{frame}' + (f' (into map {into})' if into is not None else '')
-                  for frame, kind, into in stats['map_events'] if kind == 'merge']
+        merges = [f'{e.frame}' + (f' (into map {e.map_id})' if e.map_id is not None else '')
+                  for e in map(MapEvent.from_list, stats['map_events']) if e.kind == MERGE]
         parts = ([f'loops at frames {", ".join(map(str, loops))}'] if loops else []) + \
             ([f'merges at frames {", ".join(merges)}'] if merges else [])
         text = ': ' + '; '.join(parts) if parts else ''

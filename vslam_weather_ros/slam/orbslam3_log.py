@@ -90,12 +90,17 @@ class MapEventLog:
                 return
 
     def frames(self, kind: str) -> list[int]:
-        return [e.frame for e in self.events if e.kind == kind]
+        return event_frames(self.events, kind)
 
     @property
     def detections(self) -> int:
         """Loops and merges: the events after which poses already published may jump."""
         return sum(e.kind in (LOOP, MERGE) for e in self.events)
+
+
+def event_frames(events: Iterable[MapEvent], kind: str) -> list[int]:
+    """The frames of the events of ``kind``, in log order."""
+    return [e.frame for e in events if e.kind == kind]
 
 
 def map_events(lines: Iterable[str], frame: int = 0) -> list[MapEvent]:

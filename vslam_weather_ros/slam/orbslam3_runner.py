@@ -39,7 +39,7 @@ from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.pipes import pipe_errors_not_fatal
 from vslam_weather_ros.slam.orbslam3_log import (
-    log_events, LogWatcher, LOOP, MapEvent, MapEventLog, MERGE)
+    event_frames, log_events, LogWatcher, LOOP, MapEvent, MapEventLog, MERGE)
 
 #: States ORB-SLAM3 reports (``Tracking::eTrackingState``).
 TRACKED = 'OK'
@@ -380,7 +380,7 @@ class Orbslam3Run:
             'wall_s': self.wall_s}
 
     def event_frames(self, kind: str) -> list[int]:
-        return [e.frame for e in self.map_events if e.kind == kind]
+        return event_frames(self.map_events, kind)
 
     def summary(self) -> str:
         ev = self.events

@@ -7,7 +7,8 @@ import subprocess
 import sys
 
 ROOT = Path(__file__).resolve().parents[1]
-TARGETS = ['vslam_weather_ros', 'test', 'launch', 'setup.py', 'scripts/wheel_interfaces.py']
+TARGETS = ['vslam_weather_ros', 'test', 'launch', 'setup.py', 'scripts/wheel_interfaces.py',
+           'scripts/render_stages.py']
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:

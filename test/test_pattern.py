@@ -146,3 +146,20 @@ def test_lost_fog_rows_are_ranked_by_the_route_they_lost_not_their_metres() -> N
     assert fog().verdict == 'fail'
     rows['terrain_fog_50'] = _row('terrain_fog_50', 11.0)  # tracked, but under 3x default
     assert fog().verdict == 'fail'
+
+
+def test_urban_ratios_as_tracked_are_reported_beside_the_check() -> None:
+    rows = {r['sequence_id']: r for r in paper_like()}
+    # The clear run's end loop brought it from 0.78 to 0.5 m; fog 100 closed none (1.27 m).
+    rows['urban_default'] = dict(_row('urban_default', 0.5), online_paper_metric_m=0.78)
+    rows['urban_fog_100'] = dict(_row('urban_fog_100', 1.27),
+                                 note='median of 3 runs; online (as tracked) 1.27 m')
+    checks = {c.name: c for c in check_pattern(list(rows.values()))}
+    assert checks['urban tracked, <= 2.5x urban_default'].verdict == 'fail'
+    info = checks['urban as tracked (before loop corrections), x urban_default']
+    assert info.verdict == 'info'
+    assert 'worst urban_fog_100 1.63x over 1 rows' in info.detail, info.detail
+    assert '0.78 m as tracked, 0.50 m final' in info.detail and 'over 2.5x' not in info.detail
+    rows['urban_dust_100'] = dict(_row('urban_dust_100', 2.0), online_paper_metric_m=2.0)
+    info = {c.name: c for c in check_pattern(list(rows.values()))}[info.name]
+    assert info.detail.endswith('over 2.5x: urban_dust_100'), info.detail

@@ -8,7 +8,7 @@ inputs.  Sequences are tiny (30 frames at 320x240) to keep this under a minute o
 from __future__ import annotations
 
 import csv
-from dataclasses import replace
+from dataclasses import asdict, replace
 import json
 from pathlib import Path
 import shutil
@@ -19,7 +19,7 @@ import pytest
 
 from vslam_weather_ros.catalog import parse_sequence_id, SequenceSpec
 from vslam_weather_ros.cli import sweep
-from vslam_weather_ros.evaluation.pattern import check_pattern
+from vslam_weather_ros.evaluation.pattern import as_tracked_m, check_pattern
 from vslam_weather_ros.evaluation.row_store import load_row
 from vslam_weather_ros.evaluation.table import markdown_table, PAPER_TABLE3, SweepRow
 from vslam_weather_ros.render_host import current_render_host
@@ -332,6 +332,14 @@ def test_the_row_note_tells_loops_from_merges_and_names_the_false_ones() -> None
     old = {'lost': 0, 'loops': 2, 'loop_frames': [1290, 2790], 'false_loop_frames': [1290]}
     assert '2 loop/merge detections at frames 1290, 2790 (false: 1290,' in \
         sweep._orbslam3_row_fields(old)[0]
+
+
+def test_the_error_as_tracked_is_a_row_field_and_in_the_note() -> None:
+    note, fields = sweep._orbslam3_row_fields({'lost': 0, 'online_paper_metric_m': 0.7812})
+    assert fields['online_paper_metric_m'] == 0.7812
+    assert 'online (as tracked) 0.78 m' in note
+    row = SweepRow('urban_default', 0.5, note=note)
+    assert as_tracked_m(dict(asdict(row), online_paper_metric_m=None)) == 0.78  # older rows
 
 
 def test_rows_saved_before_a_new_row_field_still_load(tmp_path: Path) -> None:

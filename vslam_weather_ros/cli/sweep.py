@@ -44,7 +44,8 @@ from vslam_weather_ros.evaluation.report import atomic_write_text, json_safe, wr
 from vslam_weather_ros.evaluation.revisits import false_loops, false_merges
 from vslam_weather_ros.evaluation.row_store import (load_saved, save_row,
                                                     settings_changes)
-from vslam_weather_ros.evaluation.table import bar_chart, markdown_table, SweepRow, write_csv
+from vslam_weather_ros.evaluation.table import (
+    AS_TRACKED_NOTE, bar_chart, markdown_table, SweepRow, write_csv)
 from vslam_weather_ros.evaluation.trajectory import (
     read_bag, read_native_ground_truth, Trajectory, write_tum)
 from vslam_weather_ros.render_host import current_render_host, RenderHost
@@ -381,10 +382,11 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
                      f'{stats["crashes"]} crashed'
                      + (f', {retried} retried' if retried > 0 else ''))
     if stats.get('online_paper_metric_m') is not None:
-        parts.append(f'online (as tracked) {stats["online_paper_metric_m"]:.2f} m')
+        parts.append(AS_TRACKED_NOTE.format(stats['online_paper_metric_m']))
     fields = {'slam_lost_frames': stats.get('untracked', 0), 'new_maps': stats.get('new_maps', 0),
               'loops': stats.get('loops', 0), 'crash': crash,
-              'ms_per_frame': stats.get('ms_per_frame')}
+              'ms_per_frame': stats.get('ms_per_frame'),
+              'online_paper_metric_m': stats.get('online_paper_metric_m')}
     if 'false_loop_frames' in stats:  # runs before 2026-12-21 did not date their loops
         fields['false_loops'] = len(stats['false_loop_frames'])
     return '; '.join(parts), fields

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import re
 from typing import Any, Mapping, Sequence
 
+from vslam_weather_ros.evaluation.table import AS_TRACKED_NOTE
+
 #: Thresholds (documented in docs/evaluation.md): urban worst case is the paper's 2.2x (fog 100)
 #: with some margin; "far harder" terrain is set at 5x (paper 12x); terrain fog from 50 % on at
 #: 3x (paper 3.7-6.7x; a lost row counts as more, see :func:`_harm`); tracked = coverage >= 0.95
@@ -81,6 +83,9 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
         out.append(Check('urban tracked, <= 2.5x urban_default', 'fail' if bad else 'pass',
                          f'{len(urban) - len(bad)}/{len(urban)} ok' +
                          (f'; not: {"; ".join(bad)}' if bad else '')))
+        as_tracked = _as_tracked_ratios(by_id, urban)
+        if as_tracked is not None:
+            out.append(as_tracked)
     if need('terrain far harder than urban', ['urban_default', 'terrain_default']):
         u, t = err['urban_default'], err['terrain_default']
         ok = u is not None and t is not None and t >= TERRAIN_MIN_RATIO * u
@@ -119,6 +124,42 @@ def check_pattern(rows: Sequence[Mapping[str, Any]]) -> list[Check]:
             ratio = err[k] / t if err[k] is not None and t else None
             out.append(Check(f'{k} ratio', 'info', f'{_fmt(ratio)}x (paper {paper:.2f}x)'))
     return out
+
+
+def as_tracked_m(row: Mapping[str, Any]) -> float | None:
+    """The row's error on the poses as tracked: its field, or (older rows) its note."""
+    value = row.get('online_paper_metric_m')
+    if value is not None:
+        return float(value)
+    found = _AS_TRACKED_IN_NOTE.search(row.get('note') or '')
+    return float(found.group(1)) if found else None
+
+
+_AS_TRACKED_IN_NOTE = re.compile(
+    re.escape(AS_TRACKED_NOTE.split('{')[0]) + r'(\d+(?:\.\d+)?)')
+
+
+def _as_tracked_ratios(by_id: Mapping[str, Mapping[str, Any]],
+                       urban: Sequence[str]) -> Check | None:
+    """Urban ratios on the poses as tracked (info): the urban check without loop corrections.
+
+    Why: on our urban route the clear run closes the route's end loop in some runs and the
+    loop's correction lowers its final error (0.78 -> 0.50 m on world 1e2a46d7), while the
+    weather runs that miss it keep theirs; the paper-metric ratio then mixes the weather with
+    that one loop.  Reported beside the check, never instead of it.
+    """
+    base = as_tracked_m(by_id['urban_default'])
+    tracked = {k: as_tracked_m(by_id[k]) for k in urban if k != 'urban_default'}
+    tracked = {k: v for k, v in tracked.items() if v is not None}
+    if not base or not tracked:
+        return None
+    worst = max(tracked, key=lambda k: tracked[k])
+    over = sorted(k for k, v in tracked.items() if v > URBAN_MAX_RATIO * base)
+    return Check('urban as tracked (before loop corrections), x urban_default', 'info',
+                 f'worst {worst} {tracked[worst] / base:.2f}x over {len(tracked)} rows '
+                 f'(urban_default {_fmt(base)} m as tracked, '
+                 f'{_fmt(by_id["urban_default"].get("paper_metric_m"))} m final)'
+                 + (f'; over {URBAN_MAX_RATIO:g}x: {", ".join(over)}' if over else ''))
 
 
 def _false_loop_check(rows: Sequence[Mapping[str, Any]]) -> Check:

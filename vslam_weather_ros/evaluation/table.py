@@ -37,6 +37,9 @@ PAPER_TABLE3: dict[str, float | None] = {
 }
 
 WORLD_ORDER = ('urban', 'terrain')
+#: How a row's note gives :attr:`SweepRow.online_paper_metric_m` (``online (as tracked) 0.78
+#: m``); rows written before that field existed carry it only there.
+AS_TRACKED_NOTE = 'online (as tracked) {:.2f} m'
 CSV_FIELDS = ('sequence_id', 'world', 'family', 'level', 'status', 'paper_metric_m',
               'final_error_m', 'drift_m_per_100m', 'ate_rmse_m', 'coverage', 'frames',
               'matched', 'lost_frames', 'path_m', 'paper_orbslam3_m', 'ratio_to_default',
@@ -72,6 +75,11 @@ class SweepRow:
     #: Loop detections at no revisit of the route (:mod:`.revisits`); None: not dated (other
     #: SLAMs, ORB-SLAM3 rows before 2026-12-21).
     false_loops: int | None = None
+    #: ORB-SLAM3: the paper metric of the poses as tracked, before later loop corrections and
+    #: bundle adjustment moved them.  Why: a clear run that closes the route's end loop is
+    #: scored on corrected poses, a weather run that does not on uncorrected ones; the ratio
+    #: of the two mixes the weather with that one loop (docs/evaluation.md, 2026-12-22).
+    online_paper_metric_m: float | None = None
 
     @property
     def spec(self):  # noqa: ANN201 - catalog.SequenceSpec

@@ -188,6 +188,8 @@ def test_offline_orbslam3_tracks_a_generated_sequence(small_vocabulary: Path, se
     print(res.stdout.strip())
     assert run['frames'] == FRAMES and run['crash'] == '' and run['final_trajectory']
     assert run['tracked'] >= FRAMES - 2 and run['new_maps'] == 0, run
+    settle = run['trajectory_settle']  # read once still for 3 s, not at once
+    assert settle['settled'] and 3.0 <= settle['waited_s'] < 60.0 and settle['reads'] >= 6
     out = tmp_path / 'eval'
     res = subprocess.run([str(installed_executable('evaluate')), '--gt', str(sequence),
                           '--est', str(cam_tum), '--est-frame', 'left_optical', '--out',
@@ -208,6 +210,38 @@ def test_offline_orbslam3_tracks_a_generated_sequence(small_vocabulary: Path, se
     assert base.returncode == 0, base.stderr
     other = json.loads((tmp_path / 'e2' / 'metrics.json').read_text())
     assert abs(other['paper_mean_error_m'] - metrics['paper_mean_error_m']) < 1e-6
+
+
+class _FakeClock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def sleep(self, s: float) -> None:
+        self.now += s
+
+
+@pytest.mark.parametrize('changes_until_s, max_wait_s, settled, waited_s', [
+    (0.0, 60.0, True, 3.0),     # still from the start: one still_s of reads
+    (4.0, 60.0, True, 7.0),     # an adjustment lands at 4 s: 3 s of stillness after it
+    (100.0, 10.0, False, 10.0),  # never still: the bound ends the wait
+])
+def test_the_final_trajectory_is_read_once_it_stops_changing(
+        changes_until_s: float, max_wait_s: float, settled: bool, waited_s: float) -> None:
+    from vslam_weather_ros.slam.orbslam3_child import read_settled
+
+    clock = _FakeClock()
+
+    def read() -> list:  # the poses change (a bundle adjustment) until changes_until_s
+        return [(0.0, [min(clock.now, changes_until_s)])]
+
+    points, settle = read_settled(read, still_s=3.0, max_wait_s=max_wait_s, poll_s=0.5,
+                                  clock=clock, sleep=clock.sleep)
+    assert (settle.settled, settle.waited_s) == (settled, pytest.approx(waited_s))
+    assert points == [(0.0, [min(waited_s, changes_until_s)])]
+    assert settle.reads == round(waited_s / 0.5) + 1
 
 
 @needs_orbslam3

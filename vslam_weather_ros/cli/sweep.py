@@ -54,6 +54,9 @@ from vslam_weather_ros.slam.orbslam3_log import LOOP, MapEvent, MERGE
 
 PROG = 'sweep'
 REPORT_FILES = ('sweep.md', 'sweep.csv', 'sweep.png', 'sweep.json')
+#: ORB-SLAM3 rows: the final trajectory is read once it has settled after the last frame
+#: (``slam/orbslam3_child.read_settled``); rows without the key read it at once.
+TRAJECTORY_READ = 'settled'
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,7 @@ class SweepOptions:
         own physics is per row (:meth:`settings_for`).  ``sim3_guard`` (ORB-SLAM3 rows only):
         whether the child ran with the Sim3 abort guard (:mod:`~vslam_weather_ros.slam.
         sim3_guard`); see :func:`kept_row` for the rows made without it.
+        ``trajectory_read``: when the final trajectory was taken (:data:`TRAJECTORY_READ`).
         """
         settings = {'slam': self.slam, 'runs': self.runs, 'max_frames': self.max_frames,
                     'width': self.width, 'height': self.height, 'seed': self.seed,
@@ -104,6 +108,7 @@ class SweepOptions:
                     'retries': self.retries, 'world_code': world_code_digest()}
         if self.slam == 'orbslam3':
             settings['sim3_guard'] = self.sim3_guard
+            settings['trajectory_read'] = TRAJECTORY_READ
         return settings
 
     def settings_for(self, spec: SequenceSpec) -> dict:

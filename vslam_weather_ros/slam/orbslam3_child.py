@@ -8,9 +8,10 @@ the log file the parent names, so the parent can quote its last words.
 
 Protocol on the inherited socket (``multiprocessing.connection``), parent -> child:
 ``('frame', index, stamp_ns, height, width)`` then two ``send_bytes`` (grey left, right);
-``('finish',)``.  Child -> parent: ``('ready', info)``, ``('frame', index, state, T_cw | None,
-keyframes, process_ms)``, ``('trajectory', [(t_s, T_cw as 16 floats), ...])``, or
-``('error', message)`` for an error it could report before dying.
+``('finish', still_s, max_wait_s)``.  Child -> parent: ``('ready', info)``, ``('frame', index,
+state, T_cw | None, keyframes, process_ms)``, ``('trajectory', [(t_s, T_cw as 16 floats), ...],
+settle)`` (:class:`Settle` as a dict), or ``('error', message)`` for an error it could report
+before dying.
 
 Lifetime.  The parent alone decides when the child ends: it closes the socket (the child then
 exits at once, ``os._exit``, without ORB-SLAM3's slow and crash-prone teardown) or kills it.
@@ -23,12 +24,13 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+from dataclasses import asdict, dataclass
 from multiprocessing.connection import Connection
 import os
 import signal
 import sys
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -65,6 +67,44 @@ def _pose16(mat: Any) -> list[float] | None:
     return arr.ravel().tolist()
 
 
+@dataclass(frozen=True)
+class Settle:
+    """How the final trajectory was read: after ``waited_s``, still for the last ``still_s``."""
+
+    waited_s: float
+    reads: int
+    settled: bool  # False: ``max_wait_s`` ran out while it still moved
+
+
+#: How often the trajectory is read again while waiting for it to settle.
+SETTLE_POLL_S = 0.5
+
+
+def read_settled(read: Callable[[], list], *, still_s: float, max_wait_s: float,
+                 poll_s: float = SETTLE_POLL_S, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> tuple[list, Settle]:
+    """The trajectory once it has not changed for ``still_s`` (at most ``max_wait_s``).
+
+    Why wait: after the last frame ORB-SLAM3 is not done.  Local mapping still refines the
+    newest keyframes, and a loop closed near the end starts a global bundle adjustment in its
+    own thread, which rewrites every pose when it finishes.  Read at once, urban_fog_75's
+    trajectory (loop at frame 2790) scored 0.808 m; 5 s later, after the adjustment,
+    0.768 m, then unchanged to 60 s (2026-12-22).  The binding offers no "busy" flag, so the
+    test is the trajectory itself: read until two reads ``still_s`` apart are equal.
+    """
+    start = clock()
+    last, reads, since = read(), 1, clock()
+    while clock() - since < still_s:
+        if clock() - start >= max_wait_s:
+            return last, Settle(clock() - start, reads, False)
+        sleep(poll_s)
+        now = read()
+        reads += 1
+        if now != last:
+            last, since = now, clock()
+    return last, Settle(clock() - start, reads, True)
+
+
 def serve(conn: Connection, vocabulary: str, settings: str) -> int:
     import orbslam3
 
@@ -83,9 +123,14 @@ def serve(conn: Connection, vocabulary: str, settings: str) -> int:
             sys.stdout.flush()
             os._exit(0)
         if msg[0] == 'finish':
-            points = system.get_trajectory_points()
-            conn.send(('trajectory', [(float(t), _pose16(T)) for t, T in points]))
-            print('orbslam3_child: trajectory sent, shutting down', flush=True)
+            _, still_s, max_wait_s = msg
+            points, settle = read_settled(
+                lambda: [(float(t), _pose16(T)) for t, T in system.get_trajectory_points()],
+                still_s=still_s, max_wait_s=max_wait_s)
+            conn.send(('trajectory', points, asdict(settle)))
+            print(f'orbslam3_child: trajectory sent after {settle.waited_s:.1f} s '
+                  f'({settle.reads} reads, {"settled" if settle.settled else "still moving"}),'
+                  ' shutting down', flush=True)
             system.shutdown()
             return 0
         _, index, stamp_ns, height, width = msg

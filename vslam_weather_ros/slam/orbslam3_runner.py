@@ -44,6 +44,10 @@ from vslam_weather_ros.slam.orbslam3_log import (
 #: States ORB-SLAM3 reports (``Tracking::eTrackingState``).
 TRACKED = 'OK'
 NOT_STARTED = ('SYSTEM_NOT_READY', 'NO_IMAGES_YET', 'NOT_INITIALIZED')
+#: The final trajectory is read once unchanged for SETTLE_STILL_S, waiting at most
+#: SETTLE_MAX_S after the last frame (``orbslam3_child.read_settled`` says why).
+SETTLE_STILL_S = 3.0
+SETTLE_MAX_S = 60.0
 
 
 def orbslam3_available() -> str | None:
@@ -158,6 +162,8 @@ class Orbslam3Process:
         self._conn = Connection(ours.detach())
         self.frames_sent = 0
         self.last_index: int | None = None
+        #: How :meth:`finish` read the trajectory (``orbslam3_child.Settle`` as a dict).
+        self.settle: dict | None = None
         self.events: dict[str, int] = {}
         #: ORB-SLAM3's map events, dated by the frame tracked when they were read
         #: (:mod:`.orbslam3_log`).
@@ -250,13 +256,18 @@ class Orbslam3Process:
         T_cw = np.asarray(pose).reshape(4, 4) if pose is not None else None  # noqa: N806
         return FrameReply(got, int(stamp_ns), state, T_cw, keyframes, ms)
 
-    def finish(self, timeout_s: float = 120.0) -> list[tuple[float, np.ndarray | None]]:
-        """The final trajectory ``[(t_s, T_cw)]``; then the child shuts ORB-SLAM3 down."""
+    def finish(self, *, still_s: float = SETTLE_STILL_S, max_wait_s: float = SETTLE_MAX_S,
+               timeout_s: float = 120.0) -> list[tuple[float, np.ndarray | None]]:
+        """The final trajectory ``[(t_s, T_cw)]`` once it has settled, then ORB-SLAM3 shuts down.
+
+        How long it took to settle is :attr:`settle` (``orbslam3_child.read_settled``).
+        """
         try:
-            self._conn.send(('finish',))
+            self._conn.send(('finish', still_s, max_wait_s))
         except (OSError, ConnectionError):
             raise self._failure(self.last_index, timed_out=False) from None
-        points = self._expect('trajectory', timeout_s, self.last_index)[1]
+        _, points, self.settle = self._expect('trajectory', max_wait_s + timeout_s,
+                                              self.last_index)
         return [(t, np.asarray(p).reshape(4, 4) if p is not None else None) for t, p in points]
 
     def close(self, timeout_s: float = 30.0) -> int | None:
@@ -317,6 +328,7 @@ class Orbslam3Run:
     map_events: list[MapEvent] = field(default_factory=list)
     wall_s: float = 0.0
     guarded: bool = False  # the Sim3 abort guard was preloaded (:mod:`.sim3_guard`)
+    settle: dict | None = None  # how the final trajectory was read (``Orbslam3Process.settle``)
 
     @property
     def frames(self) -> int:
@@ -377,7 +389,7 @@ class Orbslam3Run:
             'final_trajectory': self.final_T_cw is not None, **self.events,
             'loop_frames': self.event_frames(LOOP), 'merge_frames': self.event_frames(MERGE),
             'map_events': [e.as_list() for e in self.map_events], 'sim3_guard': self.guarded,
-            'wall_s': self.wall_s}
+            'trajectory_settle': self.settle, 'wall_s': self.wall_s}
 
     def event_frames(self, kind: str) -> list[int]:
         return event_frames(self.map_events, kind)
@@ -456,6 +468,7 @@ def run_sequence(path: Path | str, vocabulary: Path | str, *, max_frames: int | 
                 if observer is not None:
                     observer(proc, reply)
             points = proc.finish()
+            run.settle = proc.settle
             idx = match_stamps([t for t, _ in points], stamps)
             run.final_T_cw = {i: T for i, (_, T) in zip(idx, points) if i is not None and
                               T is not None}

@@ -8,7 +8,8 @@ frame and gives no place to cull geoms or to add particles between ``mjv_updateS
 1. ``mjv_updateScene`` for the camera;
 2. frustum/size culling of the scene geoms (:mod:`vslam_weather_ros.sim.culling`);
 3. scene hooks add their geoms (rain, snow, leaves: both cameras see the same 3-D particles);
-4. ``mjr_render`` and one ``mjr_readPixels`` reading colour and depth together;
+4. ``mjr_render``, then ``mjr_readPixels`` for depth and ``glReadPixels`` for colour as RGBA
+   (:func:`_read_rgba`);
 5. vertical flip (OpenGL rows start at the bottom), reversed-Z depth -> metres;
 6. image hooks (fog, dust) modify RGB in place using the metric depth.
 
@@ -300,7 +301,7 @@ class StereoRenderer:
                                      draw_last=model.geom_group == GROUND_GROUP)
         self._culler.frustum = cull
         # Raw (bottom-up) readback buffers, reused every frame.
-        self._raw_rgb = np.zeros((self.height, self.width, 3), np.uint8)
+        self._raw_rgba = np.zeros((self.height, self.width, 4), np.uint8)
         self._raw_depth = np.zeros((self.height, self.width), np.float32)
         self._sky_mask = np.zeros((self.height, self.width), bool)
         self.culled_last = [0, 0]
@@ -374,10 +375,11 @@ class StereoRenderer:
             if stages is not None:
                 stages.mark(type(hook).__name__)
         mujoco.mjr_render(self._rect, self._scene, self._ctx)
-        mujoco.mjr_readPixels(self._raw_rgb, self._raw_depth, self._rect, self._ctx)
+        mujoco.mjr_readPixels(None, self._raw_depth, self._rect, self._ctx)
+        _read_rgba(self._raw_rgba)
         if stages is not None:
             stages.mark('draw+readback')
-        np.copyto(rgb, self._raw_rgb[::-1])
+        np.copyto(rgb, self._raw_rgba[::-1, :, :3])
         # Reversed-Z: b = 1 at near, 0 at far; planar z = D / (b + C), computed in float32.
         # Sky (z > sky_depth_m) is b + C <= D / sky_depth_m: zeroing those first makes the
         # division give +inf there, without a boolean-indexed write (1-3 ms a camera).
@@ -425,6 +427,20 @@ class StereoRenderer:
             self.close()
         except Exception:  # noqa: BLE001
             pass
+
+
+def _read_rgba(out: np.ndarray) -> None:
+    """Read the bound framebuffer's colour into ``out`` (HxWx4 uint8, bottom row first).
+
+    Why not ``mjr_readPixels``' colour: it asks for RGB, a format llvmpipe converts to row by
+    row, while RGBA is its own layout, copied as it is: 0.26 against 0.72 ms a camera at
+    800x600, the same pixels (2026-12-21).  Depth stays with ``mjr_readPixels``, which binds
+    the offscreen buffer for reading before it reads; this reads the same buffer after it.
+    """
+    from OpenGL import GL  # PyOpenGL: what mujoco's own EGL/OSMesa contexts are made with
+
+    height, width = out.shape[:2]
+    GL.glReadPixels(0, 0, width, height, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE, out)
 
 
 def yaw_pitch_quat(yaw_rad: float, pitch_rad: float = 0.0) -> np.ndarray:

@@ -10,9 +10,9 @@ import pytest
 from vslam_weather_ros.errors import WeatherError
 from vslam_weather_ros.sim import textures as tx
 from vslam_weather_ros.sim.road_cover import (apply_road_cover, cover_mask, GRIT_PER_M2,
-                                              GRIT_SHADE, road_material, SLUSH_SHADE,
-                                              snow_shade, TRACK_OFFSETS_M, TRACK_SHADE,
-                                              wheel_tracks)
+                                              GRIT_SHADE, leaf_carpet, road_material,
+                                              SLUSH_SHADE, snow_shade, TRACK_OFFSETS_M,
+                                              TRACK_SHADE, wheel_tracks)
 from vslam_weather_ros.sim.weather_model import RoadCover
 from vslam_weather_ros.sim.world import build_world
 from vslam_weather_ros.weather import WeatherParams
@@ -50,12 +50,36 @@ def test_measured_fraction_within_5_percent(layer: str) -> None:
     base = _base()
     shade = snow_shade(np.random.default_rng(6), base.shape[0], 1, width_m=10.0,
                        length_m=20.0, segment_m=10.0)
+    carpet = leaf_carpet(np.random.default_rng(7), base.shape[0], width_m=10.0,
+                         length_m=20.0, cells=1)
     for level in LEVELS:
         out, masks = apply_road_cover(base, RoadCover(**{layer: level}),
-                                      np.random.default_rng(5), shade)
+                                      np.random.default_rng(5), shade, carpet)
         assert masks[layer].mean() == pytest.approx(level, abs=1e-3)
         measured = _measured(layer, base, out)
         assert abs(measured - level) <= 0.05, (layer, level, measured)
+
+
+def test_the_leaf_carpet_is_leaves_not_texel_noise() -> None:
+    """Leaves 8-16 cm long: most neighbouring texels (2 x 4 cm) lie on the same leaf.
+
+    Per-texel colour noise, the carpet before 2026-12-22, cost ORB-SLAM3 1.4x clear
+    weather on urban_leaves_100's first 1200 frames; its neighbours agreed by chance only.
+    """
+    rgb, on_leaf = leaf_carpet(np.random.default_rng(1), 512, width_m=10.0, length_m=20.0,
+                               cells=1)
+    assert 0.85 < on_leaf.mean() < 0.98  # a carpet, with gaps between the leaves
+    shuffled = np.random.default_rng(2).permutation(rgb.reshape(-1, 3)).reshape(rgb.shape)
+    by_chance = np.abs(shuffled[:, 1:] - shuffled[:, :-1]).mean()
+    across = np.abs(rgb[:, 1:] - rgb[:, :-1]).mean() / by_chance
+    along = np.abs(rgb[1:] - rgb[:-1]).mean() / by_chance
+    # measured 0.59 / 0.84; the per-texel carpet: 0.94 / 0.94
+    assert across < 0.7 and along < 0.9, (across, along)
+    again, _ = leaf_carpet(np.random.default_rng(1), 512, width_m=10.0, length_m=20.0,
+                           cells=1)
+    assert np.array_equal(rgb, again)
+    with pytest.raises(WeatherError, match='leaf carpet'):
+        apply_road_cover(_base(64), RoadCover(leaves=0.5), np.random.default_rng(0))
 
 
 def test_layers_are_seeded_and_independent() -> None:

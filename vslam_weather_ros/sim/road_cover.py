@@ -7,7 +7,7 @@ ranked and the top ``round(level * N)`` texels are covered, which is thresholdin
 from the world's material generator, so the same seed gives the same road.
 
 Looks, layered bottom to top: wet asphalt is darker with a faint cool sky sheen (markings stay
-visible, dimmer); leaves are small scattered patches in autumn colours; snow is bright,
+visible, dimmer); leaves are a carpet of single leaves (:func:`leaf_carpet`); snow is bright,
 slightly blue-white with fine grain and hides the markings.  A MuJoCo material is per geom, so
 specularity follows the *mean* cover (wet road shinier).  Mirror reflections are not used:
 MuJoCo draws the whole scene once more per reflective geom, which would double the frame cost.
@@ -148,13 +148,82 @@ def _rough(rng: np.random.Generator, v: np.ndarray, scale_m: float) -> np.ndarra
     return np.interp(v, knots, rng.uniform(-1.0, 1.0, knots.size))
 
 
+#: A leaf on the road: half length and half width (metres), and the mean spacing of their
+#: centres (a jittered grid).  Why leaf-sized shapes: the carpet was per-texel palette noise
+#: (2 x 4 cm texels, a pixel or two at 5 m), and ORB-SLAM3 on the first 1200 frames of
+#: urban_leaves_100 scored 0.59 m against 0.36 m in clear weather (the carpet alone 1.4x,
+#: 2026-12-22), where the paper's leaves *helped* (0.51x): corners of texel noise are not
+#: the same corners a frame later.  Leaves of 8-16 cm with their own shade and dark gaps
+#: between them are corners that persist as the car approaches.
+LEAF_HALF_LENGTH_M = (0.04, 0.08)
+LEAF_HALF_WIDTH_M = (0.025, 0.045)
+LEAF_SPACING_M = 0.06
+#: Brightness of the litter in the shade between leaves, times the palette's mean colour.
+LEAF_GAP_SHADE = 0.45
+
+
+def leaf_carpet(rng: np.random.Generator, size: int, *, width_m: float,
+                length_m: float, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """RGB (float32, HxWx3) and coverage (bool, HxW) of a carpet of single leaves.
+
+    Leaves are ellipses on a jittered grid in metres over the atlas (``cells x cells``
+    strips of ``width_m`` across by ``length_m`` along), each with its own orientation,
+    palette colour, brightness and a darker rim; where several overlap, the one drawn last
+    (a random depth) is on top.  About 94 % of the surface is leaf; the rest is gap, which
+    :func:`apply_road_cover` shows as leaf litter in shadow.
+    """
+    px_u = size / (cells * width_m)
+    px_v = size / (cells * length_m)
+    ny = int(np.ceil(size / px_v / LEAF_SPACING_M))
+    nx = int(np.ceil(size / px_u / LEAF_SPACING_M))
+    centre_y = ((np.arange(ny)[:, None] + rng.uniform(0, 1, (ny, nx))) * LEAF_SPACING_M
+                ).astype(np.float32)
+    centre_x = ((np.arange(nx)[None, :] + rng.uniform(0, 1, (ny, nx))) * LEAF_SPACING_M
+                ).astype(np.float32)
+    angle = rng.uniform(0, np.pi, (ny, nx))
+    cos_a, sin_a = np.cos(angle).astype(np.float32), np.sin(angle).astype(np.float32)
+    inv_len = (1.0 / rng.uniform(*LEAF_HALF_LENGTH_M, (ny, nx))).astype(np.float32)
+    inv_wid = (1.0 / rng.uniform(*LEAF_HALF_WIDTH_M, (ny, nx))).astype(np.float32)
+    depth = rng.uniform(0, 1, (ny, nx)).astype(np.float32)
+    palette = np.asarray(LEAF_COLOURS, np.float32)
+    colour = palette[rng.integers(0, len(palette), (ny, nx))] * rng.uniform(
+        0.65, 1.05, (ny, nx, 1)).astype(np.float32)
+    y_m = ((np.arange(size) + 0.5) / px_v)[:, None].astype(np.float32)
+    x_m = ((np.arange(size) + 0.5) / px_u)[None, :].astype(np.float32)
+    iy = np.minimum((y_m / LEAF_SPACING_M).astype(np.int64), ny - 1)
+    ix = np.minimum((x_m / LEAF_SPACING_M).astype(np.int64), nx - 1)
+    best = np.full((size, size), -1.0, np.float32)
+    out = np.zeros((size, size, 3), np.float32)
+    colour = colour.reshape(-1, 3)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            leaf = np.clip(iy + dy, 0, ny - 1) * nx + np.clip(ix + dx, 0, nx - 1)
+            oy = y_m - centre_y.ravel()[leaf]
+            ox = x_m - centre_x.ravel()[leaf]
+            c, s = cos_a.ravel()[leaf], sin_a.ravel()[leaf]
+            along = (ox * c + oy * s) * inv_len.ravel()[leaf]
+            across = (oy * c - ox * s) * inv_wid.ravel()[leaf]
+            r2 = along * along + across * across
+            d = depth.ravel()[leaf]
+            top = (r2 < 1.0) & (d > best)
+            # lit towards the tip, darker rim: a leaf's own gradient and outline
+            shade = (np.float32(0.85) + np.float32(0.15) * along[top]) * np.where(
+                r2[top] > 0.7, np.float32(0.75), np.float32(1.0))
+            out[top] = colour[leaf[top]] * shade[:, None]
+            best[top] = d[top]
+    return out, best >= 0.0
+
+
 def apply_road_cover(texture_rgb: np.ndarray, cover: RoadCover, rng: np.random.Generator,
-                     shade: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                     shade: np.ndarray | None = None,
+                     carpet: tuple[np.ndarray, np.ndarray] | None = None,
+                     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Blend wet / leaves / snow layers into a float RGB road texture (0..1, HxWx3).
 
     The noise fields are always drawn (all three, in a fixed order), so adding one layer does
     not change another layer's mask.  ``shade`` (HxW, from :func:`snow_shade`) darkens the
-    snow where cars compacted it.
+    snow where cars compacted it; ``carpet`` (from :func:`leaf_carpet`) is what the leaf
+    layer shows, required when it covers anything.
 
     Returns:
         The new texture (float32) and the mask of each layer (``wet``, ``leaves``, ``snow``).
@@ -162,7 +231,6 @@ def apply_road_cover(texture_rgb: np.ndarray, cover: RoadCover, rng: np.random.G
     shape = texture_rgb.shape[:2]
     wet_noise = _noise(rng, shape, 2.6)      # large smooth puddles
     leaf_noise = _noise(rng, shape, 1.6)     # small scattered patches
-    leaf_pick = _noise(rng, shape, 0.8)
     snow_noise = _noise(rng, shape, 2.5)     # drifts
     snow_grain = _noise(rng, shape, 0.4)
     out = np.array(texture_rgb, dtype=np.float32, copy=True)
@@ -173,13 +241,12 @@ def apply_road_cover(texture_rgb: np.ndarray, cover: RoadCover, rng: np.random.G
     out[wet] = out[wet] * WET_DARKENING + np.asarray(WET_SHEEN_RGB, np.float32)
     leaves = masks['leaves']
     if leaves.any():
-        palette = np.asarray(LEAF_COLOURS, np.float32)
-        # Rank, not value: every palette colour covers the same share of the leaves.
-        rank = np.empty(leaf_pick.size, np.int64)
-        rank[np.argsort(leaf_pick, axis=None)] = np.arange(leaf_pick.size)
-        index = (rank * len(palette) // leaf_pick.size).reshape(shape)
-        shade = 0.6 + 0.3 * leaf_noise[..., None]
-        colour = palette[index] * shade
+        if carpet is None:
+            raise WeatherError('road leaves need a leaf carpet (road_cover.leaf_carpet)')
+        leaf_rgb, on_leaf = carpet
+        litter = np.asarray(LEAF_COLOURS, np.float32).mean(axis=0) * LEAF_GAP_SHADE
+        under = litter * (0.8 + 0.4 * leaf_noise[..., None])
+        colour = np.where(on_leaf[..., None], leaf_rgb, under)
         out[leaves] = colour[leaves] * np.where(wet[leaves], 0.8, 1.0)[:, None]
     snow = masks['snow']
     if snow.any():

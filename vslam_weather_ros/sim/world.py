@@ -228,7 +228,7 @@ def _road_texture(rng: np.random.Generator, weather: WeatherParams) -> np.ndarra
     covered fraction of the atlas equals the level).  Its noise comes from a *spawned*
     generator, so the world's other textures are identical in every weather.
     """
-    from vslam_weather_ros.sim.road_cover import apply_road_cover, snow_shade
+    from vslam_weather_ros.sim.road_cover import apply_road_cover, leaf_carpet, snow_shade
     from vslam_weather_ros.sim.weather_model import weather_model
 
     cover_rng = rng.spawn(1)[0]
@@ -236,12 +236,16 @@ def _road_texture(rng: np.random.Generator, weather: WeatherParams) -> np.ndarra
                     for _ in range(ROAD_ATLAS_COLUMNS ** 2)], ROAD_ATLAS_COLUMNS)
     cover = weather_model(weather).road
     if cover.active:
-        shade = None
-        if cover.snow > 0:  # its own stream: the cover masks stay those of every weather
-            shade = snow_shade(cover_rng.spawn(1)[0], img.shape[0], ROAD_ATLAS_COLUMNS,
-                               width_m=ROAD_WIDTH_M, length_m=2 * ROAD_SEGMENT_M,
-                               segment_m=ROAD_SEGMENT_M)
-        img, _ = apply_road_cover(img, cover, cover_rng, shade)
+        # their own streams: the cover masks stay those of every weather
+        shade_rng, carpet_rng = cover_rng.spawn(2)
+        strip = {'width_m': ROAD_WIDTH_M, 'length_m': 2 * ROAD_SEGMENT_M}
+        shade = carpet = None
+        if cover.snow > 0:
+            shade = snow_shade(shade_rng, img.shape[0], ROAD_ATLAS_COLUMNS,
+                               segment_m=ROAD_SEGMENT_M, **strip)
+        if cover.leaves > 0:
+            carpet = leaf_carpet(carpet_rng, img.shape[0], cells=ROAD_ATLAS_COLUMNS, **strip)
+        img, _ = apply_road_cover(img, cover, cover_rng, shade, carpet)
     return img
 
 

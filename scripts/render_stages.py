@@ -30,6 +30,7 @@ import numpy as np
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.sim.culling import (FrustumCuller, GROUND_GROUP, lod_ranges,
                                            scene_geom_view)
+from vslam_weather_ros.sim.render import read_rgba
 
 GL_SAMPLES_PASSED = 0x8914
 GL_QUERY_RESULT = 0x8866
@@ -80,7 +81,7 @@ class StageProbe:
                                     fy=rig.fy, far_m=far_m, lod=lod_ranges(model),
                                     draw_last=model.geom_group == GROUND_GROUP)
         self.geoms, self.raw = scene_geom_view(self.scene)
-        self.rgb = np.zeros((rig.height, rig.width, 3), np.uint8)
+        self.rgba = np.zeros((rig.height, rig.width, 4), np.uint8)
         self.depth = np.zeros((rig.height, rig.width), np.float32)
         self.gl = _load_gl()
         self._query = ctypes.c_uint(0)
@@ -116,9 +117,10 @@ class StageProbe:
         return 1000.0 * (c1 - c0), 1000.0 * (c2 - c1), passed
 
     def read(self) -> float:
-        """Colour + depth readback CPU ms (the renderer reads both in one call)."""
+        """Depth + colour readback CPU ms, read as the renderer reads them."""
         c0 = time.process_time()
-        mujoco.mjr_readPixels(self.rgb, self.depth, self.rect, self.ctx)
+        mujoco.mjr_readPixels(None, self.depth, self.rect, self.ctx)
+        read_rgba(self.rgba)
         return 1000.0 * (time.process_time() - c0)
 
     def kinds(self) -> np.ndarray:

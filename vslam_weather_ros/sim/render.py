@@ -9,7 +9,7 @@ frame and gives no place to cull geoms or to add particles between ``mjv_updateS
 2. frustum/size culling of the scene geoms (:mod:`vslam_weather_ros.sim.culling`);
 3. scene hooks add their geoms (rain, snow, leaves: both cameras see the same 3-D particles);
 4. ``mjr_render``, then ``mjr_readPixels`` for depth and ``glReadPixels`` for colour as RGBA
-   (:func:`_read_rgba`);
+   (:func:`read_rgba`);
 5. vertical flip (OpenGL rows start at the bottom), reversed-Z depth -> metres;
 6. image hooks (fog, dust) modify RGB in place using the metric depth.
 
@@ -376,7 +376,7 @@ class StereoRenderer:
                 stages.mark(type(hook).__name__)
         mujoco.mjr_render(self._rect, self._scene, self._ctx)
         mujoco.mjr_readPixels(None, self._raw_depth, self._rect, self._ctx)
-        _read_rgba(self._raw_rgba)
+        read_rgba(self._raw_rgba)
         if stages is not None:
             stages.mark('draw+readback')
         np.copyto(rgb, self._raw_rgba[::-1, :, :3])
@@ -429,7 +429,7 @@ class StereoRenderer:
             pass
 
 
-def _read_rgba(out: np.ndarray) -> None:
+def read_rgba(out: np.ndarray) -> None:
     """Read the bound framebuffer's colour into ``out`` (HxWx4 uint8, bottom row first).
 
     Why not ``mjr_readPixels``' colour: it asks for RGB, a format llvmpipe converts to row by

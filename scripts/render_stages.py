@@ -82,6 +82,7 @@ class StageProbe:
                                     draw_last=model.geom_group == GROUND_GROUP)
         self.geoms, self.raw = scene_geom_view(self.scene)
         self.rgba = np.zeros((rig.height, rig.width, 4), np.uint8)
+        self.rgb = np.zeros((rig.height, rig.width, 3), np.uint8)
         self.depth = np.zeros((rig.height, rig.width), np.float32)
         self.gl = _load_gl()
         self._query = ctypes.c_uint(0)
@@ -123,6 +124,20 @@ class StageProbe:
         read_rgba(self.rgba)
         return 1000.0 * (time.process_time() - c0)
 
+    def colour_both_ways(self) -> tuple[float, float, bool]:
+        """(RGBA ``glReadPixels`` ms, RGB ``mjr_readPixels`` ms, same pixels) of the colour.
+
+        The renderer reads RGBA since world 24965f6e; RGB is what ``mjr_readPixels`` asks
+        llvmpipe for, the ceiling this one is measured against.
+        """
+        c0 = time.process_time()
+        read_rgba(self.rgba)
+        c1 = time.process_time()
+        mujoco.mjr_readPixels(self.rgb, None, self.rect, self.ctx)
+        c2 = time.process_time()
+        same = bool(np.array_equal(self.rgba[..., :3], self.rgb))
+        return 1000.0 * (c1 - c0), 1000.0 * (c2 - c1), same
+
     def kinds(self) -> np.ndarray:
         """Kind name of each geom in the culled scene (``'other'`` for decor geoms)."""
         n = self.scene.ngeom
@@ -159,6 +174,8 @@ def print_stages(world: str, model: mujoco.MjModel, data: mujoco.MjData, rig: St
     stages: dict[str, list[float]] = {'update+cull': [], 'draw calls': [], 'raster': [],
                                       'readback': []}
     overdraw, per_kind, draws = [], {}, {}
+    colour: dict[str, list[float]] = {'RGBA': [], 'RGB': []}
+    identical = True
     try:
         for _ in range(repeats):
             for pose in poses:
@@ -168,6 +185,10 @@ def print_stages(world: str, model: mujoco.MjModel, data: mujoco.MjData, rig: St
                 stages['draw calls'].append(call_ms)
                 stages['raster'].append(raster_ms)
                 stages['readback'].append(probe.read())
+                rgba_ms, rgb_ms, same = probe.colour_both_ways()
+                colour['RGBA'].append(rgba_ms)
+                colour['RGB'].append(rgb_ms)
+                identical &= same
                 covered = int(np.count_nonzero(probe.depth > 0.0))
                 if passed >= 0 and covered:
                     overdraw.append(passed / covered)
@@ -180,6 +201,10 @@ def print_stages(world: str, model: mujoco.MjModel, data: mujoco.MjData, rig: St
     total = sum(statistics.median(v) for v in stages.values())
     line = ', '.join(f'{name} {statistics.median(v):.2f}' for name, v in stages.items())
     print(f'  {world} left camera, median CPU ms: {line} (sum {total:.1f})')
+    rgba_ms, rgb_ms = (statistics.median(colour[k]) for k in ('RGBA', 'RGB'))
+    print(f'  {world} colour readback: RGBA glReadPixels {rgba_ms:.2f} ms, RGB mjr_readPixels '
+          f'(the ceiling) {rgb_ms:.2f} ms, ratio {rgba_ms / max(rgb_ms, 1e-9):.2f}; '
+          f'{"the same pixels" if identical else "PIXELS DIFFER"}')
     if overdraw:
         print(f'  {world} fragments shaded per covered pixel: median '
               f'{statistics.median(overdraw):.2f}, max {max(overdraw):.2f}')

@@ -448,6 +448,7 @@ def test_sweep_scores_the_median_of_runs(small_vocabulary: Path, sequence: Path,
     assert 'median of 3 runs' in row['note'] and row['crash'] == '', row
     assert row['status'] == 'ok' and row['paper_metric_m'] < 0.1, row
     assert row['ms_per_frame'] > 0 and row['loops'] == 0 and row['false_loops'] == 0
+    assert row['loop_frames_per_run'] == [[], [], []] and row['false_loops_per_run'] == [0] * 3
     assert 0 < row['baseline_vo_m'] < 0.5  # the baseline VO beside it, same 30 frames
     assert '| baseline VO (m) |' in (out / 'sweep.md').read_text()
 

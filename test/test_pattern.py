@@ -63,6 +63,18 @@ def test_a_loop_closed_mid_route_fails_and_undated_rows_cannot_pass() -> None:
     assert check.verdict == 'info' and '1 rows with loops not dated' in check.detail, check
 
 
+def test_a_false_loop_in_a_run_other_than_the_rows_fails_too() -> None:
+    """The row's run (the median) closed none, another run did: the catalog still aliases."""
+    rows = {r['sequence_id']: r for r in paper_like()}
+    rows['urban_fog_100'] = dict(_row('urban_fog_100', 2.2), false_loops_per_run=[0, 1, 0],
+                                 loop_frames_per_run=[[], [1210], []])
+    check = {c.name: c for c in check_pattern(list(rows.values()))}['no loop closed mid-route']
+    assert check.verdict == 'fail' and 'urban_fog_100 (runs 0 / 1 / 0)' in check.detail, check
+    rows['urban_fog_100']['false_loops_per_run'] = [0, 0, 0]
+    check = {c.name: c for c in check_pattern(list(rows.values()))}['no loop closed mid-route']
+    assert check.verdict == 'pass', check
+
+
 def test_an_aborted_row_counts_as_lost_and_says_so() -> None:
     rows = {r['sequence_id']: r for r in paper_like()}
     abort = 'ORB-SLAM3 crash (SIGABRT) at frame 645: SO3::exp failed!'

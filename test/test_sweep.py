@@ -21,7 +21,8 @@ from vslam_weather_ros.catalog import parse_sequence_id, SequenceSpec
 from vslam_weather_ros.cli import sweep
 from vslam_weather_ros.evaluation.pattern import as_tracked_m, check_pattern
 from vslam_weather_ros.evaluation.row_store import load_row
-from vslam_weather_ros.evaluation.table import markdown_table, PAPER_TABLE3, SweepRow
+from vslam_weather_ros.evaluation.table import (markdown_table, PAPER_TABLE3, SweepRow,
+                                                tracking_table)
 from vslam_weather_ros.render_host import current_render_host
 from vslam_weather_ros.sim.code_digest import weather_code_digest, world_code_digest
 
@@ -340,6 +341,18 @@ def test_the_error_as_tracked_is_a_row_field_and_in_the_note() -> None:
     assert 'online (as tracked) 0.78 m' in note
     row = SweepRow('urban_default', 0.5, note=note)
     assert as_tracked_m(dict(asdict(row), online_paper_metric_m=None)) == 0.78  # older rows
+
+
+def test_every_runs_loops_are_row_fields_and_in_the_table() -> None:
+    """``loops``/``false_loops`` are the median run's; the other runs' must not be lost."""
+    stats = {'lost': 0, 'loops': 0, 'false_loop_frames': [],
+             'loop_frames_per_run': [[], [2801], [1210, 2776]],
+             'false_loops_per_run': [0, 0, 1]}
+    _, fields = sweep._orbslam3_row_fields(stats)
+    assert fields['loop_frames_per_run'] == [[], [2801], [1210, 2776]]
+    assert fields['false_loops_per_run'] == [0, 0, 1]
+    row = SweepRow('urban_default', 0.5, coverage=1.0, **fields)
+    assert '| 0; runs 0 / 1 / 2 (1 false) |' in '\n'.join(tracking_table([row]))
 
 
 def test_rows_saved_before_a_new_row_field_still_load(tmp_path: Path) -> None:

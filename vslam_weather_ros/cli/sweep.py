@@ -22,7 +22,7 @@ once and cached (``vocabulary``).
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 import json
 import os
 from pathlib import Path
@@ -314,7 +314,10 @@ def run_orbslam3_median(path: Path, seq_dir: Path, vocabulary: Path, options: Sw
                                                    for o in outcomes], options.runs)
     metric, est, stats = outcomes[median]
     stats = dict(stats, runs=metrics, crashes=sum(crashed), median_run=median,
-                 runs_wanted=options.runs)
+                 runs_wanted=options.runs,
+                 loop_frames_per_run=[sorted(o[2].get('loop_frames', []) +
+                                             o[2].get('merge_frames', [])) for o in outcomes],
+                 false_loops_per_run=[len(o[2].get('false_loop_frames', [])) for o in outcomes])
     return est, stats
 
 
@@ -394,6 +397,9 @@ def _orbslam3_row_fields(stats: dict) -> tuple[str, dict]:
               'online_paper_metric_m': stats.get('online_paper_metric_m')}
     if 'false_loop_frames' in stats:  # runs before 2026-12-21 did not date their loops
         fields['false_loops'] = len(stats['false_loop_frames'])
+    for name in ('loop_frames_per_run', 'false_loops_per_run'):
+        if name in stats:
+            fields[name] = stats[name]
     return '; '.join(parts), fields
 
 
@@ -695,13 +701,9 @@ def write_sweep_report(rows: list[SweepRow], options: SweepOptions) -> SweepResu
     bar_chart(files['chart'], rows, title=title)
     summary = {'title': title, 'slam': options.slam, 'max_frames': options.max_frames,
                'loop_closing': not loops_off,
-               'rows': [{'sequence_id': r.sequence_id, 'status': r.status,
-                         'paper_metric_m': r.paper_metric_m, 'coverage': r.coverage,
-                         'path_m': r.path_m, 'slam_lost_frames': r.slam_lost_frames,
-                         'new_maps': r.new_maps, 'loops': r.loops,
-                         'false_loops': r.false_loops, 'crash': r.crash,
-                         'ms_per_frame': r.ms_per_frame, 'baseline_vo_m': r.baseline_vo_m,
-                         'note': r.note} for r in rows]}
+               # every row field: the pattern check reads the runs' loops and the error as
+               # tracked from here
+               'rows': [{**asdict(r), 'status': r.status} for r in rows]}
     atomic_write_text(files['json'], json.dumps(json_safe(summary), indent=2, allow_nan=False)
                       + '\n')
     return SweepResult(tuple(rows), files)

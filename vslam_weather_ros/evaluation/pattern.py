@@ -167,11 +167,13 @@ def _false_loop_check(rows: Sequence[Mapping[str, Any]]) -> Check:
 
     A row without any loop has none mid-route; the loops of rows made before they were dated
     (``false_loops`` None) are unknown, and with any of those the check is ``info`` unless a
-    dated row already fails it.
+    dated row already fails it.  Where a row records every run's (``false_loops_per_run``,
+    since 2026-12-22) a false loop in any run fails it, not only one in the row's run.
     """
     name = 'no loop closed mid-route'
     known = [r for r in rows if r.get('false_loops') is not None or r.get('loops') == 0]
-    false = [f'{r["sequence_id"]} ({r["false_loops"]})' for r in known if r.get('false_loops')]
+    false = [f'{r["sequence_id"]} ({_false_loops_text(r)})' for r in known
+             if r.get('false_loops') or any(r.get('false_loops_per_run') or [])]
     undated = len(rows) - len(known)
     detail = (f'{len(known) - len(false)}/{len(known)} rows without one'
               + (f'; false loops: {", ".join(false)}' if false else '')
@@ -179,6 +181,14 @@ def _false_loop_check(rows: Sequence[Mapping[str, Any]]) -> Check:
                  if undated else ''))
     verdict = 'fail' if false else 'pass' if known and not undated else 'info'
     return Check(name, verdict, detail)
+
+
+def _false_loops_text(row: Mapping[str, Any]) -> str:
+    """``2`` (the row's run), or ``runs 0 / 1 / 0`` where every run's count is known."""
+    per_run = row.get('false_loops_per_run')
+    if per_run and len(per_run) > 1:
+        return 'runs ' + ' / '.join(str(n) for n in per_run)
+    return str(row.get('false_loops'))
 
 
 def _harm(row: Mapping[str, Any], state: str) -> tuple[int, float] | None:

@@ -80,6 +80,12 @@ class SweepRow:
     #: scored on corrected poses, a weather run that does not on uncorrected ones; the ratio
     #: of the two mixes the weather with that one loop (docs/evaluation.md, 2026-12-22).
     online_paper_metric_m: float | None = None
+    #: ORB-SLAM3 with several runs: the frames of each run's loop and merge detections, and
+    #: how many of them no revisit explains.  Why: ``loops`` and ``false_loops`` are the row's
+    #: (median) run only, so a false loop in another run was invisible in the row; None:
+    #: rows before 2026-12-22 (their runs' ``orbslam3.json`` files say it).
+    loop_frames_per_run: list[list[int]] | None = None
+    false_loops_per_run: list[int] | None = None
 
     @property
     def spec(self):  # noqa: ANN201 - catalog.SequenceSpec
@@ -141,9 +147,15 @@ def tracking_table(rows: Sequence[SweepRow]) -> list[str]:
 
 
 def _loops_cell(row: SweepRow) -> str:
+    """The row's run's loop/merge detections (``1 (1 false)``), then every run's."""
     if row.loops is None:
         return ''
-    return f'{row.loops}' + (f' ({row.false_loops} false)' if row.false_loops else '')
+    cell = f'{row.loops}' + (f' ({row.false_loops} false)' if row.false_loops else '')
+    if row.loop_frames_per_run is not None and len(row.loop_frames_per_run) > 1:
+        counts = ' / '.join(str(len(frames)) for frames in row.loop_frames_per_run)
+        false = sum(row.false_loops_per_run or [])
+        cell += f'; runs {counts}' + (f' ({false} false)' if false else '')
+    return cell
 
 
 def _level_label(family: str, level: int) -> str:

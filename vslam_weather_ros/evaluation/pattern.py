@@ -173,7 +173,7 @@ def _false_loop_check(rows: Sequence[Mapping[str, Any]]) -> Check:
     name = 'no loop closed mid-route'
     known = [r for r in rows if r.get('false_loops') is not None or r.get('loops') == 0]
     false = [f'{r["sequence_id"]} ({_false_loops_text(r)})' for r in known
-             if r.get('false_loops') or any(r.get('false_loops_per_run') or [])]
+             if _false_loop_count(r)]
     undated = len(rows) - len(known)
     detail = (f'{len(known) - len(false)}/{len(known)} rows without one'
               + (f'; false loops: {", ".join(false)}' if false else '')
@@ -181,6 +181,12 @@ def _false_loop_check(rows: Sequence[Mapping[str, Any]]) -> Check:
                  if undated else ''))
     verdict = 'fail' if false else 'pass' if known and not undated else 'info'
     return Check(name, verdict, detail)
+
+
+def _false_loop_count(row: Mapping[str, Any]) -> int:
+    """False loops over every run where the row has them, else the row's run's."""
+    per_run = row.get('false_loops_per_run')
+    return sum(per_run) if per_run else int(row.get('false_loops') or 0)
 
 
 def _false_loops_text(row: Mapping[str, Any]) -> str:

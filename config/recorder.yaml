@@ -12,7 +12,8 @@ recorder:
     flush_interval: 1.0     # s between forced chunk flushes (0 = only by size)
     png_level: 0            # native PNG zlib level 0..9 (0 keeps up live; export re-compresses)
     workers: 2              # native PNG encoder workers
-    discovery_timeout: 5.0  # s to learn the type of a topic not in the defaults
+    discovery_timeout: 5.0  # s to learn the type of a topic not in the defaults (and to wait, below)
+    start_together: false   # subscribe only once every topic has a publisher (play_with_slam: true)
     duration: 0.0           # stop after this many s (0 = until SIGINT/SIGTERM)
     sequence_id: ''         # written into sequence.yaml and the bag's custom_data
     split_mib: 0            # start a new .mcap file of the bag past this many MiB (0 = never)

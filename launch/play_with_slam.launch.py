@@ -103,6 +103,9 @@ def generate_launch_description() -> LaunchDescription:
              'topics': ParameterValue([arg('slam_odom'), ',/ground_truth/odom'],
                                       value_type=str),
              'sequence_id': ParameterValue(arg('seq'), value_type=str),
+             # Nothing before the SLAM node's output is seen too: the player waits for the
+             # recorder's /ground_truth/odom, which then covers slam_odom.
+             'start_together': True,
              'discovery_timeout': ParameterValue(arg('slam_startup_timeout'),
                                                  value_type=float),
              'use_sim_time': ParameterValue(arg('use_sim_time'), value_type=bool)},

@@ -69,7 +69,7 @@ def test_ci_flow_with_the_nodes_started_directly(data_root: Path, tmp_path: Path
     vo = subprocess.Popen([str(installed_executable('stereo_vo'))], **pipes)
     rec = subprocess.Popen([str(installed_executable('recorder')), '--out', str(bag),
                             '--topics', '/vo/odom', '/ground_truth/odom',
-                            '--discovery-timeout', '120'], **pipes)
+                            '--discovery-timeout', '120', '--start-together'], **pipes)
     try:
         player = subprocess.run([str(installed_executable('player')), '--seq', 'urban_default',
                                  '--data-root', str(data_root), '--rate', '0.5',

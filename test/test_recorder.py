@@ -240,6 +240,56 @@ def test_best_effort_publisher_recorded_and_sigkill_leaves_readable_data(
     assert 'exists already' in again.stderr and len(again.stderr.strip().splitlines()) == 1
 
 
+def _subscribers(node: Node, topic: str) -> set[str]:
+    return {info.node_name for info in node.get_subscriptions_info_by_topic(topic)}
+
+
+def _wait_for(condition, what: str, timeout: float = 30.0) -> None:  # noqa: ANN001
+    end = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < end, what
+        time.sleep(0.05)
+
+
+def test_start_together_subscribes_no_topic_before_every_topic_has_a_publisher(
+        tmp_path: Path, ros_env: dict[str, str], ros_node: Node) -> None:
+    """What ``play_with_slam`` relies on: the recorder's /ground_truth/odom subscription, which
+    the player waits for, appears only once the SLAM output is subscribed too; with a topic that
+    never gets a publisher, the others are subscribed after ``discovery_timeout``, with a warning.
+    A recorder without the flag, started at the same time, is the control: it subscribes at once.
+    """
+    odom = ros_node.create_publisher(Odometry, TOPICS.odom, 10)
+    slam_topic, never_topic = '/late_slam/odom', '/never/odom'
+    typed = ':nav_msgs/msg/Odometry'
+
+    def recorder(name: str, topics: list[str], *flags: str) -> list[str]:
+        return ['--out', str(tmp_path / name), '--topics', *topics, *flags,
+                '--ros-args', '-r', f'__node:={name}']
+
+    with running('recorder', recorder('control', [TOPICS.odom, slam_topic + typed]),
+                 ros_env) as control, \
+            running('recorder', recorder('together', [TOPICS.odom, slam_topic + typed],
+                                         '--start-together', '--discovery-timeout', '60'),
+                    ros_env) as together, \
+            running('recorder', recorder('timed_out', [TOPICS.odom, never_topic + typed],
+                                         '--start-together', '--discovery-timeout', '3'),
+                    ros_env) as timed_out:
+        _wait_for(lambda: {'control', 'timed_out'} <= _subscribers(ros_node, TOPICS.odom),
+                  'the control recorder, then the timed-out one, should subscribe')
+        # the control has subscribed and the timed-out one waited 3 s: 'together' still holds
+        assert 'together' not in _subscribers(ros_node, TOPICS.odom)
+        ros_node.create_publisher(Odometry, slam_topic, 10)
+        _wait_for(lambda: 'together' in _subscribers(ros_node, TOPICS.odom) and
+                  'together' in _subscribers(ros_node, slam_topic),
+                  'with both publishers up, start_together should subscribe both')
+        odom.publish(Odometry())
+        outputs = [_stop(proc) for proc in (control, together, timed_out)]
+    for code, _out, err in outputs:
+        assert code == 0 and 'Traceback' not in err, err
+    warning = f'start_together: no publisher on {never_topic} in 3 s'
+    assert warning in outputs[2][2] and warning not in outputs[1][2]
+
+
 @pytest.mark.parametrize('case', ['unknown_type', 'unwritable', 'bad_format', 'bad_topics'])
 def test_bad_input_one_line(case: str, tmp_path: Path, ros_env: dict[str, str]) -> None:
     blocker = tmp_path / 'file'

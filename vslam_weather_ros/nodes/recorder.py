@@ -81,7 +81,13 @@ class RecorderParams:
         png_level, workers: native PNG zlib level and encoder workers. 0 (stored) because a
             live recorder must keep up: ~12 ms per 800x600 image vs ~36 ms at level 1 on this
             machine; ``export --to native`` re-compresses offline (level 1).
-        discovery_timeout: seconds to wait for a publisher to learn an undeclared type.
+        discovery_timeout: seconds to wait for a publisher to learn an undeclared type (and,
+            with ``start_together``, for every topic's first publisher).
+        start_together: subscribe to no topic before every topic has a publisher (at most
+            ``discovery_timeout`` s, then to those that have one).  A player that waits for
+            the recorder's subscription on one topic (``--wait-for-topics``) then waits for
+            all of them: otherwise a SLAM node the recorder discovers late loses its first
+            poses (15 of 45 under load, 2026-12-22), though the player saw every subscriber.
         duration: stop after this many seconds (0 = until SIGINT/SIGTERM).
         sequence_id: written into sequence.yaml / the bag's custom data.
         split_mib, split_duration: new .mcap file past this many MiB / seconds (0 = never).
@@ -99,6 +105,7 @@ class RecorderParams:
     png_level: int = 0
     workers: int = 2
     discovery_timeout: float = 5.0
+    start_together: bool = False
     duration: float = 0.0
     sequence_id: str = ''
     split_mib: int = 0
@@ -165,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--png-level', type=int)
     p.add_argument('--workers', type=int)
     p.add_argument('--discovery-timeout', type=float, metavar='S')
+    p.add_argument('--start-together', action='store_true', default=None,
+                   help='subscribe to the topics only once every one has a publisher')
     p.add_argument('--duration', type=float, metavar='S', help='stop after S seconds')
     p.add_argument('--sequence-id')
     p.add_argument('--split-mib', type=int, metavar='MIB', help='new .mcap file every MIB')
@@ -208,6 +217,7 @@ class RecorderNode(Node):
                 self._check_type(topic, msgtype)
         self.recorder = Recorder(self.params.recorder_config())
         self._subs: dict[str, Any] = {}
+        self._holding = self.params.start_together
         self._started = time.monotonic()
         self._log = self.get_logger()
         outs = ', '.join(str(p) for p in self.recorder.outputs)
@@ -246,6 +256,7 @@ class RecorderNode(Node):
     def _discover(self) -> None:
         """Subscribe to topics whose publishers appeared; learn undeclared types."""
         graph = None
+        ready: dict[str, tuple[str, list[Any]]] = {}
         for topic, msgtype in self._wanted.items():
             if topic in self._subs:
                 continue
@@ -254,16 +265,35 @@ class RecorderNode(Node):
                 graph = graph if graph is not None else dict(self.get_topic_names_and_types())
                 types = graph.get(topic)
                 if not types:
-                    if time.monotonic() - self._started > self.params.discovery_timeout:
+                    if self._waited() > self.params.discovery_timeout:
                         raise RecorderError(
                             f'topic {topic}: type unknown (not a default topic and no publisher '
                             f'seen in {self.params.discovery_timeout:g} s); give it as '
                             f'{topic}:pkg/msg/Type')
                     continue
                 msgtype = self._wanted[topic] = types[0]
-            if not pubs and self.params.qos == 'auto':
+            if not pubs and (self.params.qos == 'auto' or self._holding):
                 continue
+            ready[topic] = (msgtype, pubs)
+        if self._holding and not self._release(ready):
+            return
+        for topic, (msgtype, pubs) in ready.items():
             self._subscribe(topic, msgtype, pubs)
+
+    def _waited(self) -> float:
+        return time.monotonic() - self._started
+
+    def _release(self, ready: dict[str, tuple[str, list[Any]]]) -> bool:
+        """``start_together``: True once every topic has a publisher, or the wait is over."""
+        missing = [t for t in self._wanted if t not in ready]
+        if missing and self._waited() <= self.params.discovery_timeout:
+            return False
+        self._holding = False
+        if missing:
+            self._log.warning(f'start_together: no publisher on {", ".join(missing)} in '
+                              f'{self.params.discovery_timeout:g} s; subscribing to the others '
+                              f'now, to those when they appear')
+        return True
 
     def _subscribe(self, topic: str, msgtype: str, pubs: list[Any]) -> None:
         cls = self._check_type(topic, msgtype)

@@ -40,6 +40,10 @@ ARGUMENTS = [
     ('odom', '/ground_truth/odom', 'topic name for the ground-truth odometry'),
     ('shutdown_when_done', 'false', 'end the whole launch when the player exits (CI)'),
     ('settle_s', '0.0', 's between the player exiting and the shutdown (consumers finish)'),
+    ('settle_topic', '', 'after the last frame the player waits until this topic (the output '
+     "of a consumer) has been quiet for settle_quiet s ('' = it exits at once)"),
+    ('settle_quiet', '2.0', 's of quiet on settle_topic that end the wait'),
+    ('settle_timeout', '60.0', 'the longest the player waits on settle_topic'),
 ]
 
 
@@ -66,7 +70,10 @@ def generate_launch_description() -> LaunchDescription:
              'qos': ParameterValue(arg('qos'), value_type=str),
              'wait_for_subscribers': ParameterValue(arg('wait_for_subscribers'),
                                                     value_type=int),
-             'wait_for_topics': ParameterValue(arg('wait_for_topics'), value_type=str)},
+             'wait_for_topics': ParameterValue(arg('wait_for_topics'), value_type=str),
+             'settle_topic': ParameterValue(arg('settle_topic'), value_type=str),
+             'settle_quiet': ParameterValue(arg('settle_quiet'), value_type=float),
+             'settle_timeout': ParameterValue(arg('settle_timeout'), value_type=float)},
         ],
         remappings=[
             ('/stereo/left/image_raw', arg('left_image')),

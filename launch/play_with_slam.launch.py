@@ -13,10 +13,11 @@ remapped onto the player's topics.  The recorder writes ``slam_odom`` (Odometry 
 and the ground truth into the bag ``out``; score it with
 ``ros2 run vslam_weather_ros evaluate --gt <seq> --est <out> --topic <slam_odom>``.
 
-The launch ends by itself ``slam_settle_s`` seconds after playback (``shutdown_when_done``):
-the SLAM node gets that long to work off its queue, then every node is stopped with SIGINT, the
-recorder completes its bag and ``ros2 launch`` returns 0 (``shutdown_when_done:=false`` keeps
-everything running until Ctrl-C).
+The launch ends by itself after playback (``shutdown_when_done``), once the SLAM node has worked
+off its queue: the player stays until ``slam_odom`` has been quiet for ``slam_quiet_s`` (at most
+``slam_settle_s`` after the last frame), then every node is stopped with SIGINT, the recorder
+completes its bag and ``ros2 launch`` returns 0 (``shutdown_when_done:=false`` keeps everything
+running until Ctrl-C).
 """
 
 import os
@@ -65,8 +66,10 @@ def generate_launch_description() -> LaunchDescription:
         ('record', 'true', 'record slam_odom and the ground truth'),
         ('out', 'slam_run', 'bag the recorder writes'),
         ('shutdown_when_done', 'true', 'end the launch once playback is over (CI)'),
-        ('slam_settle_s', '3.0',
-         's the SLAM node and the recorder get after the last frame before the shutdown'),
+        ('slam_settle_s', '60.0',
+         's the SLAM node gets at most after the last frame to work off its queue'),
+        ('slam_quiet_s', '2.0',
+         's without a message on slam_odom after the last frame that end the run sooner'),
     ]
     player = IncludeLaunchDescription(
         PythonLaunchDescriptionSource(os.path.join(share, 'launch', 'play.launch.py')),
@@ -80,7 +83,12 @@ def generate_launch_description() -> LaunchDescription:
                                "(',/ground_truth/odom' if '", arg('record'),
                                "'.lower() == 'true' else '')"]),
                           'shutdown_when_done': arg('shutdown_when_done'),
-                          'settle_s': arg('slam_settle_s')}.items())
+                          # The player waits for the SLAM output to go quiet; the recorder
+                          # takes what DDS delivered when it is stopped.
+                          'settle_topic': arg('slam_odom'),
+                          'settle_quiet': arg('slam_quiet_s'),
+                          'settle_timeout': arg('slam_settle_s'),
+                          'settle_s': '0.0'}.items())
     slam = Node(
         package=arg('slam_package'), executable=arg('slam_executable'), name=arg('slam_name'),
         output='screen',

@@ -62,7 +62,7 @@ def check_verdicts(root: Path, bag: Path) -> None:
 
 def test_ci_flow_with_the_nodes_started_directly(data_root: Path, tmp_path: Path,
                                                  ros_env: dict[str, str]) -> None:
-    """What play_with_slam does, without launch: play, settle, SIGINT the rest."""
+    """What play_with_slam does, without launch: play until the VO is quiet, SIGINT the rest."""
     bag = tmp_path / 'slam_run'
     pipes = {'stdout': subprocess.PIPE, 'stderr': subprocess.PIPE, 'text': True,
              'env': ros_env}
@@ -77,10 +77,12 @@ def test_ci_flow_with_the_nodes_started_directly(data_root: Path, tmp_path: Path
                                  # as play_with_slam: the recorder too (7 of 45 poses
                                  # recorded without it, under load, 2026-12-21)
                                  '/stereo/left/image_raw,/stereo/right/image_raw,'
-                                 '/ground_truth/odom'], capture_output=True,
-                                text=True, env=ros_env, timeout=180)
+                                 '/ground_truth/odom',
+                                 # as play_with_slam: stay until the VO's output is quiet
+                                 '--settle-topic', '/vo/odom', '--settle-quiet', '2'],
+                                capture_output=True, text=True, env=ros_env, timeout=180)
         assert player.returncode == 0, player.stderr
-        time.sleep(3.0)  # play_with_slam's slam_settle_s
+        assert 'settled: /vo/odom quiet for 2 s' in player.stderr, player.stderr
         for proc in (vo, rec):
             proc.send_signal(signal.SIGINT)
         outputs = [proc.communicate(timeout=30) for proc in (vo, rec)]

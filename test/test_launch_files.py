@@ -358,16 +358,23 @@ def test_record_ends_after_its_source(launch_files: dict[str, LaunchFile]) -> No
     assert passed['settle_s'] == ('$', 'settle_s')
 
 
-def test_play_with_slam_ends_by_itself_after_a_settle_time(
+def test_play_with_slam_ends_by_itself_once_the_slam_output_is_quiet(
         launch_files: dict[str, LaunchFile]) -> None:
+    """The player waits for slam_odom to go quiet (at most slam_settle_s), then the launch ends.
+
+    A fixed settle time cut ORB-SLAM3 off with 25 of 300 pairs still queued (2026-12-22).
+    """
     lf = launch_files['play_with_slam.launch.py']
     assert lf.arguments['shutdown_when_done'] == 'true'
-    assert float(lf.arguments['slam_settle_s']) > 0
+    assert float(lf.arguments['slam_settle_s']) >= 30
+    assert 0 < float(lf.arguments['slam_quiet_s']) < float(lf.arguments['slam_settle_s'])
     (include,) = lf.includes
     given = lf.kwarg(include, 'launch_arguments').func.value
     passed = {k.value: lf.value(v) for k, v in zip(given.keys, given.values)}
     assert passed['shutdown_when_done'] == ('$', 'shutdown_when_done')
-    assert passed['settle_s'] == ('$', 'slam_settle_s')
+    assert passed['settle_topic'] == ('$', 'slam_odom')
+    assert passed['settle_quiet'] == ('$', 'slam_quiet_s')
+    assert passed['settle_timeout'] == ('$', 'slam_settle_s')
 
 
 def test_play_with_slam_waits_for_and_requires_the_slam_node(

@@ -349,6 +349,8 @@ def _bad_inputs(tmp: Path) -> dict[str, tuple[list[str], int, str]]:
                               r'argument --seq: not allowed with argument --path'),
         'flags inside ros-args': (['--ros-args', '-p', 'loop:=true', '--path', str(good)], 2,
                                   r"unknown ROS arguments \['--path'.*end --ros-args with --"),
+        'zero settle quiet': (['--path', str(good), '--settle-quiet', '0'], 1,
+                              r'parameter settle_quiet: 0.0 must be a finite number > 0'),
     }
 
 
@@ -372,7 +374,7 @@ def bad_runs(tmp_path_factory: pytest.TempPathFactory, ros_env: dict) -> dict[st
 BAD_NAMES = ['not present', 'not in catalog', 'escapes root', 'not a sequence', 'missing image',
              'corrupt image', 'empty window', 'nothing to play', 'bad qos parameter',
              'bad parameter type', 'negative rate flag', 'bad qos flag', 'both seq and path',
-             'flags inside ros-args']
+             'flags inside ros-args', 'zero settle quiet']
 
 
 @pytest.mark.parametrize('name', BAD_NAMES)
@@ -383,6 +385,49 @@ def test_bad_input_gives_one_line_and_exit_code(name: str, bad_runs: dict) -> No
     assert len(errors) == 1, err
     assert re.search(pattern, errors[0]), errors[0]
     assert code == want_code, err
+
+
+# ------------------------------------------------------------------------ settle after playback
+
+@pytest.mark.parametrize('ending', ['quiet', 'timeout'])
+def test_settle_topic_keeps_the_player_until_the_consumer_is_quiet(
+        ending: str, tmp_path: Path, ros_env: dict) -> None:
+    """After its last frame the player stays while a consumer (here: this test, as a SLAM node
+    working off its queue) still publishes on ``--settle-topic``, and exits ``--settle-quiet``
+    after its last message; or at ``--settle-timeout`` if the consumer never stops."""
+    seq = make_native_sequence(tmp_path / 'seq', frames=6, width=64, height=48)
+    quiet_s, timeout_s, burst_s = (1.5, 30.0, 2.0) if ending == 'quiet' else (1.5, 1.0, 6.0)
+    node = Node('settle_consumer')
+    slam = node.create_publisher(Odometry, '/slam/odom', 10)
+    try:
+        with player(['--path', str(seq), '--rate', '0', '--wait-for-subscribers', '1',
+                     '--settle-topic', '/slam/odom', '--settle-quiet', str(quiet_s),
+                     '--settle-timeout', str(timeout_s)], ros_env) as proc:
+            end = time.monotonic() + 30
+            while slam.get_subscription_count() < 1:  # the player watches the topic
+                assert time.monotonic() < end and proc.poll() is None, 'never watched'
+                time.sleep(0.05)
+            with probe({'/ground_truth/odom': Odometry}) as p:
+                assert p.wait(lambda: p.count('/ground_truth/odom') == 6), 'no playback'
+                burst_end = time.monotonic() + burst_s
+                while time.monotonic() < burst_end and proc.poll() is None:
+                    slam.publish(Odometry())
+                    last_sent = time.monotonic()
+                    time.sleep(0.1)
+                code, _out, err = finish(proc)
+                exited = time.monotonic()
+    finally:
+        node.destroy_node()
+    assert code == 0, err
+    (line,) = [x for x in err.splitlines() if 'settled: /slam/odom' in x]
+    if ending == 'quiet':
+        assert f'quiet for {quiet_s:g} s' in line, line
+        assert quiet_s - 0.3 <= exited - last_sent <= quiet_s + 5.0, (exited - last_sent, line)
+        since = int(re.search(r'\((\d+) messages since', line).group(1))
+        assert since >= 10, line
+    else:
+        assert f'still busy at the {timeout_s:g} s limit' in line, line
+        assert exited < burst_end, 'the player should have given up while the topic was busy'
 
 
 # ------------------------------------------------------------------------ listing, config

@@ -36,6 +36,7 @@ from vslam_weather_ros.playback.gate import SETTLE_NS, SubscriberGate
 from vslam_weather_ros.playback.prefetch import Prefetcher
 from vslam_weather_ros.playback.schedule import (LatenessStats, NS_PER_S, Pacer,
                                                  PlaybackOptions, Schedule, Slot)
+from vslam_weather_ros.playback.settle import QuietWatch
 from vslam_weather_ros.playback.source import (CAMERA_INFO_TYPE, CameraInfoPayload, Channel,
                                                FrameSource, IMAGE_TYPE, ODOMETRY_TYPE,
                                                open_source)
@@ -69,6 +70,10 @@ class PlayerConfig:
         wait_for_topics: comma-separated topics that must have those subscribers too, even
             while nobody subscribes them yet (a recorder that subscribes after the SLAM node).
         restamp: stamp with the wall clock at publication instead of the recorded stamp.
+        settle_topic: after the last frame, wait until this topic (a consumer's output, e.g.
+            the SLAM node's odometry) has been quiet for ``settle_quiet`` s, at most
+            ``settle_timeout`` s, then exit ('' = exit at once; ``playback.settle``).
+        settle_quiet, settle_timeout: seconds, see ``settle_topic``.
         prefetch: frames decoded ahead of publication.
         workers: decoding threads.
     """
@@ -87,6 +92,9 @@ class PlayerConfig:
     wait_for_subscribers: int = 0
     wait_for_topics: str = ''
     restamp: bool = False
+    settle_topic: str = ''
+    settle_quiet: float = 2.0
+    settle_timeout: float = 60.0
     prefetch: int = 8
     workers: int = 2
 
@@ -103,6 +111,15 @@ class PlayerConfig:
                 raise ParameterError(f'parameter {name}: {getattr(self, name)} must be '
                                      f'>= {minimum}')
         self.playback  # noqa: B018 - validates rate/start/duration
+        if not self.settle_quiet > 0 or self.settle_quiet == float('inf'):
+            raise ParameterError(f'parameter settle_quiet: {self.settle_quiet} must be a '
+                                 f'finite number > 0')
+        if not self.settle_timeout >= 0 or self.settle_timeout == float('inf'):
+            raise ParameterError(f'parameter settle_timeout: {self.settle_timeout} must be a '
+                                 f'finite number >= 0')
+        if self.settle_topic and not self.settle_topic.startswith('/'):
+            raise ParameterError(f'parameter settle_topic: {self.settle_topic!r} is not an '
+                                 f'absolute topic name')
 
     @property
     def playback(self) -> PlaybackOptions:
@@ -173,6 +190,12 @@ def build_parser() -> argparse.ArgumentParser:
                    'them (a recorder that starts after the SLAM node)')
     p.add_argument('--restamp', action='store_const', const=True,
                    help='stamp messages with the time of publication')
+    p.add_argument('--settle-topic', metavar='TOPIC', help='after the last frame, wait until '
+                   'TOPIC (e.g. the SLAM output) has been quiet for --settle-quiet s')
+    p.add_argument('--settle-quiet', type=_non_negative_float, metavar='S',
+                   help='quiet time that ends the settle wait (default 2)')
+    p.add_argument('--settle-timeout', type=_non_negative_float, metavar='S',
+                   help='longest settle wait after the last frame (default 60)')
     p.add_argument('--prefetch', type=_count(1), metavar='N', help='frames decoded ahead')
     p.add_argument('--workers', type=_count(1), metavar='N', help='decoding threads')
     return p
@@ -254,6 +277,10 @@ class PlayerNode(Node):
         for name, handler in (('pause', self._on_pause), ('resume', self._on_resume),
                               ('step', self._on_step)):
             self.create_service(Trigger, f'~/{name}', handler)
+        self._settle_watch: Optional[QuietWatch] = None
+        if self.config.settle_topic:
+            self._settle_watch = QuietWatch(self.config.settle_quiet, self.config.settle_timeout)
+            self._settle_timer = self.create_timer(0.2, self._subscribe_settle_topic)
         for note in getattr(self.source, 'notes', ()):
             self.get_logger().warning(note)
 
@@ -300,6 +327,28 @@ class PlayerNode(Node):
         first = self.schedule.slot(self.schedule.first).stamp_ns
         stamp = time.time_ns() if self.config.restamp else first
         return static_tf.publish_static_rig_tf(self, self.source.rig, stamp)
+
+    def _subscribe_settle_topic(self) -> None:
+        """Timer: subscribe to ``settle_topic`` once its type is in the graph (any type).
+
+        Raw and best effort: only arrival times count, and a best-effort subscription matches
+        reliable and best-effort publishers alike.
+        """
+        topic = self.config.settle_topic
+        types = dict(self.get_topic_names_and_types()).get(topic)
+        if not types:
+            return
+        self._settle_timer.cancel()
+        watch = self._settle_watch
+        assert watch is not None
+        try:
+            cls = messages.message_class(types[0])
+        except ParameterError as err:
+            self.get_logger().warning(f'parameter settle_topic: {err}; not watched, so the '
+                                      f'settle wait is settle_quiet after the last frame')
+            return
+        self.create_subscription(cls, topic, lambda _data: watch.note(time.monotonic_ns()),
+                                 qos.QosSpec.from_strings('best_effort', 10).profile(), raw=True)
 
     # -------------------------------------------------------------------------- services
 
@@ -453,6 +502,7 @@ class PlayerNode(Node):
                     return 0
                 self._play(frames)
             self._drain()
+            self._settle()
         except KeyboardInterrupt:
             pass
         finally:
@@ -500,6 +550,23 @@ class PlayerNode(Node):
             return  # stopped: the subscribers are going away too; don't wait 2 s each
         for pub in self._stream_pubs:
             pub.wait_for_all_acked(Duration(seconds=2))
+
+    def _settle(self) -> None:
+        """With ``settle_topic``: stay until the consumer's output has gone quiet."""
+        watch = self._settle_watch
+        if watch is None or not running():
+            return
+        watch.playback_ended(time.monotonic_ns())
+        while running():
+            verdict = watch.verdict(time.monotonic_ns())
+            if verdict is not None:
+                how = (f'quiet for {self.config.settle_quiet:g} s' if verdict.reason == 'quiet'
+                       else f'still busy at the {self.config.settle_timeout:g} s limit')
+                self.get_logger().info(
+                    f'settled: {self.config.settle_topic} {how}, {verdict.waited_s:.1f} s after '
+                    f'the last frame ({verdict.messages} messages since, {watch.total} in all)')
+                return
+            self._sleep(50_000_000)
 
     def report(self) -> str:
         """Counts, publication rate (first to last frame) and lateness; the end-of-run line."""

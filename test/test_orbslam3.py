@@ -16,7 +16,8 @@ import re
 import signal
 import subprocess
 import sys
-from test.helpers import installed_executable
+from test.helpers import check_complete_bag, installed_executable
+from test.ros2_tools import require_ros2_cli, ros2_command
 from test.test_shutdown import (EXTERNAL_SHUTDOWN, kill_leftovers, SEQUENCES, start_group,
                                 wait_for)
 import textwrap
@@ -550,6 +551,36 @@ def test_node_publishes_odometry_over_dds(small_vocabulary: Path, sequence: Path
     assert got[0].header.frame_id == 'map' and got[0].child_frame_id == 'base_link'
     xs = [m.pose.pose.position.x for m in got]
     assert xs[-1] > 5.0  # the car drives forward (+x of base_link at the start)
+
+
+@pytest.mark.dds
+@needs_orbslam3
+def test_play_with_slam_runs_orbslam3_under_ros2_launch(
+        small_vocabulary: Path, sequence: Path, tmp_path: Path) -> None:
+    """The paper's SLAM through the real ``ros2 launch``: every pose ORB-SLAM3 published is in
+    the bag, because the player stays until ``/orbslam3/odom`` is quiet (with a fixed 3 s the
+    launch stopped it with 25 of 300 pairs queued, 2026-12-22)."""
+    env = require_ros2_cli()
+    params = tmp_path / 'orbslam3.yaml'
+    params.write_text(f'orbslam3:\n  ros__parameters:\n    vocabulary: {small_vocabulary}\n')
+    bag = tmp_path / 'run'
+    done = subprocess.run(
+        [*ros2_command(), 'launch', 'vslam_weather_ros', 'play_with_slam.launch.py',
+         f'path:={sequence}', f'out:={bag}', 'rate:=0.5', 'slam_executable:=orbslam3',
+         'slam_name:=orbslam3', 'slam_odom:=/orbslam3/odom', f'slam_params:={params}'],
+        env=env, capture_output=True, text=True, timeout=300)
+    text = done.stdout + done.stderr
+    assert done.returncode == 0, text[-3000:]
+    assert 'Traceback' not in text and text.count('process has finished cleanly') == 3, \
+        text[-3000:]
+    assert 'settled: /orbslam3/odom quiet for 2 s' in text, text[-3000:]
+    done_line = re.search(r'orbslam3 done: \d+ pairs tracked, (\d+) poses published', text)
+    assert done_line is not None, text[-3000:]
+    published = int(done_line.group(1))
+    assert ', 0 left unprocessed at stop' in text, text[-3000:]
+    per_topic = check_complete_bag(bag)
+    assert per_topic['/ground_truth/odom'] == FRAMES, per_topic
+    assert per_topic['/orbslam3/odom'] == published >= 0.9 * FRAMES, (per_topic, published)
 
 
 class _Output:

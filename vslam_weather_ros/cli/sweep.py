@@ -75,7 +75,8 @@ class SweepOptions:
     seed: int = 0
     rate: float = 1.0
     vo_params: str | None = None
-    settle_s: float = 3.0
+    settle_s: float = 60.0
+    settle_quiet_s: float = 2.0
     discovery_timeout_s: float = 30.0
     overwrite: bool = False
     progress: bool = True
@@ -492,11 +493,13 @@ def run_external(path: Path, work_dir: Path, options: SweepOptions,
                       '--wait-for-subscribers', '1']
         if options.max_frames is not None:
             player_cmd += ['--duration', f'{(options.max_frames - 0.5) / rate_hz:.6f}']
+        # The player stays until the SLAM has worked off its queue (its output is quiet).
+        player_cmd += ['--settle-topic', options.slam_topic, '--settle-quiet',
+                       f'{options.settle_quiet_s:g}', '--settle-timeout', f'{options.settle_s:g}']
         player = subprocess.run(player_cmd, capture_output=True, text=True, env=env)
         if player.returncode != 0:
             raise SequenceError(f'player failed on {path}: '
                                 f'{(player.stderr or player.stdout).strip().splitlines()[-1:]}')
-        time.sleep(options.settle_s)  # let the SLAM finish the frames it has queued
         if slam.poll() is not None:
             note = f'SLAM command exited early with code {slam.returncode}'
         else:

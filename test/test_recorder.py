@@ -12,6 +12,7 @@ import signal
 import subprocess
 from test.helpers import (installed_executable, make_native_sequence, play_when_subscribed,
                           running)
+from test.test_shutdown import wait_for
 import time
 from typing import Iterator
 
@@ -244,13 +245,6 @@ def _subscribers(node: Node, topic: str) -> set[str]:
     return {info.node_name for info in node.get_subscriptions_info_by_topic(topic)}
 
 
-def _wait_for(condition, what: str, timeout: float = 30.0) -> None:  # noqa: ANN001
-    end = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < end, what
-        time.sleep(0.05)
-
-
 def test_start_together_subscribes_no_topic_before_every_topic_has_a_publisher(
         tmp_path: Path, ros_env: dict[str, str], ros_node: Node) -> None:
     """What ``play_with_slam`` relies on: the recorder's /ground_truth/odom subscription, which
@@ -274,16 +268,17 @@ def test_start_together_subscribes_no_topic_before_every_topic_has_a_publisher(
             running('recorder', recorder('timed_out', [TOPICS.odom, never_topic + typed],
                                          '--start-together', '--discovery-timeout', '3'),
                     ros_env) as timed_out:
-        _wait_for(lambda: {'control', 'timed_out'} <= _subscribers(ros_node, TOPICS.odom),
-                  'the control recorder, then the timed-out one, should subscribe')
+        recorders = [control, together, timed_out]
+        wait_for(lambda: {'control', 'timed_out'} <= _subscribers(ros_node, TOPICS.odom), 30,
+                 recorders, 'the control recorder, then the timed-out one, should subscribe')
         # the control has subscribed and the timed-out one waited 3 s: 'together' still holds
         assert 'together' not in _subscribers(ros_node, TOPICS.odom)
         ros_node.create_publisher(Odometry, slam_topic, 10)
-        _wait_for(lambda: 'together' in _subscribers(ros_node, TOPICS.odom) and
-                  'together' in _subscribers(ros_node, slam_topic),
-                  'with both publishers up, start_together should subscribe both')
+        wait_for(lambda: 'together' in _subscribers(ros_node, TOPICS.odom) and
+                 'together' in _subscribers(ros_node, slam_topic), 30, recorders,
+                 'with both publishers up, start_together should subscribe both')
         odom.publish(Odometry())
-        outputs = [_stop(proc) for proc in (control, together, timed_out)]
+        outputs = [_stop(proc) for proc in recorders]
     for code, _out, err in outputs:
         assert code == 0 and 'Traceback' not in err, err
     warning = f'start_together: no publisher on {never_topic} in 3 s'

@@ -146,7 +146,9 @@ def test_sigkill_leaves_complete_chunks_readable(tmp_path: Path) -> None:
             if type(record).__name__ == 'Message':
                 seen.append(record.log_time)
     # 40 messages of ~20-40 kB in 64 kB chunks: all but the last pending chunk are on disk
-    assert len(seen) >= 30 and seen == list(range(1000, 1000 + len(seen)))
+    size = (bag / 'killed.mcap').stat().st_size
+    assert len(seen) >= 30, f'{len(seen)} of 40 messages readable in {size} bytes'
+    assert seen == list(range(1000, 1000 + len(seen))), seen
     with pytest.raises(SequenceError, match='no metadata.yaml'):
         bagfmt.open_bag(bag)
 

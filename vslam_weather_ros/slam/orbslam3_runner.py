@@ -29,7 +29,6 @@ import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from typing import Callable, Sequence
 
@@ -40,6 +39,7 @@ from vslam_weather_ros.errors import ParameterError, VslamWeatherError
 from vslam_weather_ros.pipes import pipe_errors_not_fatal
 from vslam_weather_ros.slam.orbslam3_log import (
     event_frames, log_events, LogWatcher, LOOP, MapEvent, MapEventLog, MERGE)
+from vslam_weather_ros.slam.workdir import owned_temp_dir
 
 #: States ORB-SLAM3 reports (``Tracking::eTrackingState``).
 TRACKED = 'OK'
@@ -143,7 +143,7 @@ class Orbslam3Process:
             raise ParameterError(why)
         self.rig = rig
         self.frame_timeout_s = frame_timeout_s
-        self._tmp = tempfile.TemporaryDirectory(prefix='orbslam3_')
+        self._tmp = owned_temp_dir('orbslam3_')
         work = Path(self._tmp.name)
         self.settings_path = work / 'orbslam3_stereo.yaml'
         self.settings_path.write_text(orbslam3_settings(rig, rate_hz, loop_closing=loop_closing))

@@ -17,6 +17,7 @@ player:
     wait_for_subscribers: 0 # hold the first frame until every topic has N subscribers
     wait_for_topics: ''     # topics that must have them even if unsubscribed yet (a, b)
     restamp: false          # stamp with the time of publication
+    publish_tf: true        # ground truth map -> base_link on /tf too (false if the SLAM broadcasts to base_link)
     settle_topic: ''        # after the last frame, wait until this topic (SLAM output) is quiet
     settle_quiet: 2.0       # s of quiet on settle_topic that end the wait
     settle_timeout: 60.0    # s after the last frame at most

@@ -19,4 +19,5 @@ sim:
     qos: reliable             # reliable | best_effort (images, camera_info, odometry)
     depth: 10                 # QoS history depth
     wait_for_subscribers: 0   # hold the first frame until an image topic has N subscribers
+    publish_tf: true          # ground truth map -> base_link on /tf too (false if the SLAM broadcasts to base_link)
     camera_processes: auto    # true / false: the two cameras in two processes (one per core) or here; auto: processes on 2+ CPUs

@@ -38,6 +38,8 @@ ARGUMENTS = [
     ('left_info', '/stereo/left/camera_info', 'topic name for the left CameraInfo'),
     ('right_info', '/stereo/right/camera_info', 'topic name for the right CameraInfo'),
     ('odom', '/ground_truth/odom', 'topic name for the ground-truth odometry'),
+    ('publish_tf', 'true', 'the ground truth map -> base_link on /tf too (false when the SLAM '
+     'node broadcasts a transform to base_link itself)'),
     ('shutdown_when_done', 'false', 'end the whole launch when the player exits (CI)'),
     ('settle_s', '0.0', 's between the player exiting and the shutdown (consumers finish)'),
     ('settle_topic', '', 'after the last frame the player waits until this topic (the output '
@@ -71,6 +73,7 @@ def generate_launch_description() -> LaunchDescription:
              'wait_for_subscribers': ParameterValue(arg('wait_for_subscribers'),
                                                     value_type=int),
              'wait_for_topics': ParameterValue(arg('wait_for_topics'), value_type=str),
+             'publish_tf': ParameterValue(arg('publish_tf'), value_type=bool),
              'settle_topic': ParameterValue(arg('settle_topic'), value_type=str),
              'settle_quiet': ParameterValue(arg('settle_quiet'), value_type=float),
              'settle_timeout': ParameterValue(arg('settle_timeout'), value_type=float)},

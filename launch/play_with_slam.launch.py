@@ -49,6 +49,8 @@ def generate_launch_description() -> LaunchDescription:
         ('data_root', '', "data root ('' = $VSLAM_WEATHER_DATA, else the XDG data dir)"),
         ('rate', '1.0', 'playback speed; lower it when the SLAM cannot keep up'),
         ('use_sim_time', 'false', 'player publishes /clock; SLAM and recorder use it'),
+        ('publish_tf', 'true', 'player puts the ground truth map -> base_link on /tf (false '
+         'when the SLAM node broadcasts a transform to base_link itself)'),
         ('slam_package', PACKAGE, 'package of the SLAM node'),
         ('slam_executable', 'stereo_vo', 'executable of the SLAM node'),
         ('slam_name', 'stereo_vo', 'node name (the key in its parameter file)'),
@@ -75,6 +77,7 @@ def generate_launch_description() -> LaunchDescription:
         PythonLaunchDescriptionSource(os.path.join(share, 'launch', 'play.launch.py')),
         launch_arguments={'seq': arg('seq'), 'path': arg('path'), 'data_root': arg('data_root'),
                           'rate': arg('rate'), 'use_sim_time': arg('use_sim_time'),
+                          'publish_tf': arg('publish_tf'),
                           'wait_for_subscribers': '1',
                           # Neither without the SLAM node (it may load or even train its
                           # vocabulary first) nor without the recorder, which subscribes after it.

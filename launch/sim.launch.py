@@ -37,6 +37,8 @@ ARGUMENTS = [
     ('left_info', '/stereo/left/camera_info', 'topic name for the left CameraInfo'),
     ('right_info', '/stereo/right/camera_info', 'topic name for the right CameraInfo'),
     ('odom', '/ground_truth/odom', 'topic name for the ground-truth odometry'),
+    ('publish_tf', 'true', 'the ground truth map -> base_link on /tf too (false when the SLAM '
+     'node broadcasts a transform to base_link itself)'),
     ('shutdown_when_done', 'false', 'end the whole launch when the sim exits (CI)'),
     ('settle_s', '0.0', 's between the sim exiting and the shutdown (consumers finish)'),
 ]
@@ -66,7 +68,8 @@ def generate_launch_description() -> LaunchDescription:
              'clock': ParameterValue(arg('use_sim_time'), value_type=bool),
              'qos': ParameterValue(arg('qos'), value_type=str),
              'wait_for_subscribers': ParameterValue(arg('wait_for_subscribers'),
-                                                    value_type=int)},
+                                                    value_type=int),
+             'publish_tf': ParameterValue(arg('publish_tf'), value_type=bool)},
         ],
         remappings=[
             ('/stereo/left/image_raw', arg('left_image')),

@@ -37,7 +37,7 @@ def _assert_identical(a_path: Path, b_path: Path) -> None:
 def test_native_mcap_native_is_pixel_and_pose_identical(native: Path, tmp_path: Path) -> None:
     bag = tmp_path / 'b_bag'
     result = export(open_source(native), 'mcap', bag)
-    assert result.frames == 5 and result.messages == 5 * 6 + 1
+    assert result.frames == 5 and result.messages == 5 * 7 + 1  # clock, 2+2, odom, tf; static
     back = tmp_path / 'back'
     assert export(open_source(bag), 'native', back).frames == 5
     _assert_identical(native, back)
@@ -66,12 +66,23 @@ def test_stamps_and_odometry_match_player_convention(native: Path, tmp_path: Pat
     with bagfmt.open_bag(bag) as reader:
         odoms = [(m.log_time_ns, bagfmt.deserialize(m.data, m.msgtype))
                  for m in reader.messages([TOPICS.odom])]
-    for rec, (log_ns, odom) in zip(seq.records, odoms):
-        assert log_ns == rec.stamp_ns
+        tfs = [(m.log_time_ns, bagfmt.deserialize(m.data, m.msgtype))
+               for m in reader.messages([TOPICS.tf])]
+        assert reader.topics[TOPICS.tf].qos[0].depth == 100  # as tf2's broadcaster
+    assert len(odoms) == len(tfs) == len(seq.records)
+    for rec, (log_ns, odom), (tf_log_ns, tf) in zip(seq.records, odoms, tfs):
+        assert log_ns == tf_log_ns == rec.stamp_ns
         assert odom.header.frame_id == 'map' and odom.child_frame_id == 'base_link'
         p = odom.pose.pose.position
         ned = rec.T_ned_body.position
         assert (p.x, p.y, p.z) == (ned[0], -ned[1], -ned[2])  # NED -> FLU
+        (transform,) = tf.transforms  # /tf: the same pose, frames and stamp
+        assert (transform.header.frame_id, transform.child_frame_id) == ('map', 'base_link')
+        assert transform.header.stamp == odom.header.stamp
+        t, q, o = transform.transform.translation, transform.transform.rotation, \
+            odom.pose.pose.orientation
+        assert (t.x, t.y, t.z) == (p.x, p.y, p.z)
+        assert (q.w, q.x, q.y, q.z) == (o.w, o.x, o.y, o.z)
 
 
 def test_refuses_existing_output(native: Path, tmp_path: Path) -> None:
@@ -96,7 +107,8 @@ def test_cli_seq_from_data_root_and_ros_args(native: Path, tmp_path: Path,
     out = capsys.readouterr().out
     assert 'urban_fog_50_bag' in out and '5 frames' in out
     info = yaml.safe_load((tmp_path / 'urban_fog_50_bag' / 'metadata.yaml').read_text())
-    assert info['rosbag2_bagfile_information']['message_count'] == 31
+    # 5 x (clock, 2 images, 2 infos, odometry, /tf) + /tf_static
+    assert info['rosbag2_bagfile_information']['message_count'] == 36
     assert main(argv) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith('export: error:') and 'exists already' in err and '\n' not in err

@@ -210,6 +210,22 @@ def test_static_tf_message_is_real_or_absent() -> None:
         assert isinstance(msg, TFMessage) and len(msg.transforms) == 2
 
 
+def test_tf_message_stamps_move_like_a_header() -> None:
+    """A TFMessage has no header: stamping and a lap's shift go to every transform's."""
+    pytest.importorskip('tf2_msgs.msg', reason='tf2_msgs not generated (./scripts/setup)')
+    pose = Pose(np.array([1.0, -2.0, 0.5]), np.array([0.0, 0.0, 0.0, 1.0]))
+    msg = m.tf_message(pose, 5_000_000_001)
+    (t,) = msg.transforms
+    assert (t.header.frame_id, t.child_frame_id) == ('map', 'base_link')
+    assert (t.transform.translation.x, t.transform.rotation.z) == (1.0, 1.0)
+    assert m.header_stamp_ns(msg) == 5_000_000_001
+    assert m.shift_header_stamps(msg, 999_999_999) and m.header_stamp_ns(msg) == 6_000_000_000
+    assert m.set_header_stamp(msg, 7) and m.header_stamp_ns(msg) == 7
+    odom = m.odometry_msg(pose, 10)
+    assert m.shift_header_stamps(odom, -3) and m.header_stamp_ns(odom) == 7
+    assert not m.shift_header_stamps(CameraInfo().roi, 1)  # nothing stamped: said so
+
+
 # ------------------------------------------------------------------------------------- QoS
 
 def test_qos_profiles() -> None:

@@ -172,7 +172,7 @@ def test_plays_a_native_sequence_with_recorded_stamps(tmp_path: Path, ros_env: d
     # NED y grows by 0.01 m a frame -> FLU y shrinks; NED z -0.02/frame (up) -> FLU z +0.02.
     assert odoms[9].pose.pose.position.y == pytest.approx(-0.09)
     assert odoms[9].pose.pose.position.z == pytest.approx(0.18)
-    assert 'urban_default: published 10 frames (50 messages)' in out
+    assert 'urban_default: published 10 frames (60 messages)' in out
     assert 'late vs schedule p50' in out
     assert 'tf2_msgs is not installed' in err or 'tf2_msgs' not in err
 
@@ -231,7 +231,7 @@ def test_airsim_style_folder_with_clock_and_remapping(tmp_path: Path, ros_env: d
     np.testing.assert_allclose(pose.position, [2.0, -2.0, 0.5])
     # NED yaw +90 deg (facing east) is FLU yaw -90 deg: base x points along map -y.
     np.testing.assert_allclose(pose.rotation @ [1, 0, 0], [0, -1, 0], atol=1e-6)
-    assert 'published 3 frames (18 messages)' in out  # 5 topics + /clock, 3 frames
+    assert 'published 3 frames (21 messages)' in out  # 5 topics, /tf, /clock; 3 frames
 
 
 def test_loop_with_window_keeps_stamps_increasing(tmp_path: Path, ros_env: dict) -> None:
@@ -458,7 +458,7 @@ def test_catalog_alias_finds_the_canonical_folder(tmp_path: Path, ros_env: dict)
                            '--data-root', str(tmp_path), '--rate', '0'], env=ros_env,
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    assert 'urban_snow: published 2 frames (10 messages)' in done.stdout
+    assert 'urban_snow: published 2 frames (12 messages)' in done.stdout
 
 
 def test_params_file_and_flag_precedence(tmp_path: Path, ros_env: dict) -> None:
@@ -478,7 +478,7 @@ def test_params_file_and_flag_precedence(tmp_path: Path, ros_env: dict) -> None:
         done = {k: f.result() for k, f in futures.items()}
     for name, result in done.items():
         assert result.returncode == 0, (name, result.stderr)
-        assert 'published 4 frames (20 messages)' in result.stdout, name
+        assert 'published 4 frames (24 messages)' in result.stdout, name
         assert 'at max rate' in result.stderr and 'no paced frames' in result.stdout, name
 
 

@@ -124,7 +124,7 @@ def test_player_bag_to_recorder_keeps_bytes(source: tuple[Path, Path], tmp_path:
         code, stdout, stderr = _stop(rec, signal.SIGTERM)
     assert code == 0, stderr
     with bagfmt.open_bag(bag) as a, bagfmt.open_bag(out) as b:
-        for topic in (*STREAMS, '/tf_static'):  # the bag's own latched rig is recorded too
+        for topic in (*STREAMS, '/tf', '/tf_static'):  # the bag's own TF is recorded too
             want = [m.data for m in a.messages([topic])]
             have = [m.data for m in b.messages([topic])]
             assert have == want and want, topic
@@ -132,7 +132,7 @@ def test_player_bag_to_recorder_keeps_bytes(source: tuple[Path, Path], tmp_path:
     files = list(out.glob('*.mcap'))
     n = sum(1 for r in StreamReader(str(files[0]), validate_crcs=True).records
             if type(r).__name__ == 'Message')
-    assert n == 6 * len(STREAMS) + 1
+    assert n == 6 * (len(STREAMS) + 1) + 1  # 6 frames of the streams and /tf; /tf_static
 
 
 def test_sim_to_recorder_has_every_frame_and_native_equals_generate(

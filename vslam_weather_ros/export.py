@@ -6,8 +6,9 @@ place at the end, so an interrupted export never leaves a half output under the 
 an existing output is never touched.
 
 native -> MCAP writes exactly what the player publishes (same topics, header stamps, frame ids,
-CameraInfo numbers and offered QoS; log time = header stamp) plus ``/tf_static``; the sequence
-description goes into the bag's ``custom_data`` so MCAP -> native restores ``sequence.yaml``.
+CameraInfo numbers and offered QoS; log time = header stamp): the ground truth also on ``/tf``,
+the rig on ``/tf_static``.  The sequence description goes into the bag's ``custom_data`` so
+MCAP -> native restores ``sequence.yaml``.
 Poses go NED <-> FLU by sign flips only (no renormalisation), so the round trip is exact.
 """
 
@@ -244,7 +245,7 @@ def _to_mcap(source: ExportSource, out: Path, options: bagfmt.BagOptions, reliab
 
 
 def _write_frame(writer: bagfmt.BagWriter, rig: StereoRig, frame: StereoFrame) -> None:
-    """One frame as the player publishes it: clock, images, infos, odometry; one stamp."""
+    """One frame as the player publishes it: clock, images, infos, odometry, /tf; one stamp."""
     stamp = frame.stamp_ns
     ser = bagfmt.serialize
     writer.write(TOPICS.clock, stamp, ser(bagfmt.clock_message(stamp), bagfmt.CLOCK))
@@ -255,8 +256,10 @@ def _write_frame(writer: bagfmt.BagWriter, rig: StereoRig, frame: StereoFrame) -
         writer.write(TOPICS.info(cam), stamp, ser(
             bagfmt.camera_info_message(rig, cam, stamp, FRAME_IDS.optical(cam)),
             bagfmt.CAMERA_INFO))
-    writer.write(TOPICS.odom, stamp, ser(
-        bagfmt.odometry_message(ned_to_map(frame.T_ned_body), stamp), bagfmt.ODOMETRY))
+    T_map_base = ned_to_map(frame.T_ned_body)  # noqa: N806
+    writer.write(TOPICS.odom, stamp, ser(bagfmt.odometry_message(T_map_base, stamp),
+                                         bagfmt.ODOMETRY))
+    writer.write(TOPICS.tf, stamp, ser(bagfmt.tf_message(T_map_base, stamp), bagfmt.TF_MESSAGE))
 
 
 def _rename_bag(work: Path, out: Path) -> None:

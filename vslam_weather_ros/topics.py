@@ -18,6 +18,8 @@ class Topics:
     odom: str = '/ground_truth/odom'
     clock: str = '/clock'
     tf_static: str = '/tf_static'
+    #: ground truth ``map`` -> ``base_link`` per frame, as a simulator's TF tree has it
+    tf: str = '/tf'
 
     def image(self, camera: str) -> str:
         return self.left_image if camera == 'left' else self.right_image

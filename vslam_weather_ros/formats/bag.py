@@ -53,8 +53,11 @@ TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
 HEADER_FIRST = frozenset({IMAGE, CAMERA_INFO, ODOMETRY, 'sensor_msgs/msg/Imu',
                           'geometry_msgs/msg/PoseStamped', 'sensor_msgs/msg/CompressedImage'})
 
-#: Every topic the player publishes, with its type (the lead's table plus /tf_static).
-DEFAULT_TOPIC_TYPES: dict[str, str] = {**TOPIC_TYPES, TOPICS.tf_static: TF_MESSAGE}
+#: Every topic the player publishes, with its type (the lead's table plus both TF topics).
+DEFAULT_TOPIC_TYPES: dict[str, str] = {**TOPIC_TYPES, TOPICS.tf: TF_MESSAGE,
+                                       TOPICS.tf_static: TF_MESSAGE}
+#: Keep-last depth of ``/tf``: tf2's DynamicBroadcasterQoS (and TransformListener) use 100.
+TF_DEPTH = 100
 
 
 # ---------------------------------------------------------------------------------- type store
@@ -150,11 +153,13 @@ def player_qos(reliability: str = 'reliable', depth: int = 10) -> dict[str, QosS
 
     Mirrors ``ros/qos.py`` (which needs rclpy): images, CameraInfo and odometry share the
     configurable profile; ``/clock`` is reliable keep-last 10 like ``ros2 bag play --clock``;
-    ``/tf_static`` is reliable transient-local depth 1 so late joiners get the rig.
+    ``/tf`` is reliable keep-last 100 like tf2's broadcaster; ``/tf_static`` is reliable
+    transient-local depth 1 so late joiners get the rig.
     """
     stream = QosSpec(reliability, 'volatile', depth)
     out = {topic: stream for topic in DEFAULT_TOPIC_TYPES}
     out[TOPICS.clock] = QosSpec('reliable', 'volatile', 10)
+    out[TOPICS.tf] = QosSpec('reliable', 'volatile', TF_DEPTH)
     out[TOPICS.tf_static] = QosSpec('reliable', 'transient_local', 1)
     return out
 
@@ -727,16 +732,26 @@ def clock_message(stamp_ns: int) -> Any:
     return typestore().types[CLOCK](clock=_time(stamp_ns))
 
 
+def _transform_stamped(T_parent_child: Pose, stamp_ns: int, frame_id: str,  # noqa: N803
+                       child_frame_id: str) -> Any:
+    types = typestore().types
+    point, quat = _pose_fields(T_parent_child)
+    return types['geometry_msgs/msg/TransformStamped'](
+        header=_header(stamp_ns, frame_id), child_frame_id=child_frame_id,
+        transform=types['geometry_msgs/msg/Transform'](
+            translation=types['geometry_msgs/msg/Vector3'](x=point.x, y=point.y, z=point.z),
+            rotation=quat))
+
+
 def static_tf_message(rig: StereoRig, stamp_ns: int) -> Any:
     """``/tf_static``: base_link -> both optical frames (tf2_msgs is in rosbags' store)."""
-    types = typestore().types
-    transforms = []
-    for camera in ('left', 'right'):
-        pose = base_to_optical(rig.mount_ned(camera))
-        point, quat = _pose_fields(pose)
-        transforms.append(types['geometry_msgs/msg/TransformStamped'](
-            header=_header(stamp_ns, FRAME_IDS.base), child_frame_id=FRAME_IDS.optical(camera),
-            transform=types['geometry_msgs/msg/Transform'](
-                translation=types['geometry_msgs/msg/Vector3'](x=point.x, y=point.y, z=point.z),
-                rotation=quat)))
-    return types[TF_MESSAGE](transforms=transforms)
+    return typestore().types[TF_MESSAGE](transforms=[
+        _transform_stamped(base_to_optical(rig.mount_ned(camera)), stamp_ns, FRAME_IDS.base,
+                           FRAME_IDS.optical(camera)) for camera in ('left', 'right')])
+
+
+def tf_message(T_map_base: Pose, stamp_ns: int, frame_id: str = FRAME_IDS.map,  # noqa: N803
+               child_frame_id: str = FRAME_IDS.base) -> Any:
+    """``/tf``: the ground-truth ``map`` -> ``base_link`` of one frame, as the player sends it."""
+    return typestore().types[TF_MESSAGE](
+        transforms=[_transform_stamped(T_map_base, stamp_ns, frame_id, child_frame_id)])

@@ -5,6 +5,8 @@ bag) -> worker threads decode frames ahead and turn payloads into messages; the 
 waits for each frame's deadline (``playback.schedule.Pacer``) and publishes it, all topics of a
 frame with one stamp.  Services ``~/pause``, ``~/resume``, ``~/step`` (std_srvs/Trigger) are
 served by an executor on a background thread, so they answer while the main thread sleeps.
+The ground truth also goes out on ``/tf`` (``ros.ground_truth_tf``): a bag's own ``/tf`` as
+recorded, else one transform built from each frame's ``/ground_truth/odom``.
 """
 
 from __future__ import annotations
@@ -41,7 +43,10 @@ from vslam_weather_ros.playback.source import (CAMERA_INFO_TYPE, CameraInfoPaylo
                                                FrameSource, IMAGE_TYPE, ODOMETRY_TYPE,
                                                open_source)
 from vslam_weather_ros.ros import messages, qos, static_tf
+from vslam_weather_ros.ros.ground_truth_tf import create_tf_publisher
 from vslam_weather_ros.topics import TOPICS
+
+TF_TYPE = 'tf2_msgs/msg/TFMessage'
 
 PROG = 'player'
 #: Longest wait for the decode-ahead queue to fill before the first frame.
@@ -70,6 +75,9 @@ class PlayerConfig:
         wait_for_topics: comma-separated topics that must have those subscribers too, even
             while nobody subscribes them yet (a recorder that subscribes after the SLAM node).
         restamp: stamp with the wall clock at publication instead of the recorded stamp.
+        publish_tf: the ground truth ``map`` -> ``base_link`` on ``/tf`` too (a bag's recorded
+            ``/tf``, else built from the odometry); false publishes no ``/tf`` at all, for a
+            SLAM node that broadcasts a transform to ``base_link`` itself.
         settle_topic: after the last frame, wait until this topic (a consumer's output, e.g.
             the SLAM node's odometry) has been quiet for ``settle_quiet`` s, at most
             ``settle_timeout`` s, then exit ('' = exit at once; ``playback.settle``).
@@ -92,6 +100,7 @@ class PlayerConfig:
     wait_for_subscribers: int = 0
     wait_for_topics: str = ''
     restamp: bool = False
+    publish_tf: bool = True
     settle_topic: str = ''
     settle_quiet: float = 2.0
     settle_timeout: float = 60.0
@@ -190,6 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
                    'them (a recorder that starts after the SLAM node)')
     p.add_argument('--restamp', action='store_const', const=True,
                    help='stamp messages with the time of publication')
+    p.add_argument('--no-tf', dest='publish_tf', action='store_const', const=False,
+                   help='publish no /tf (the ground truth stays on /ground_truth/odom), for a '
+                   'SLAM node that broadcasts a transform to base_link itself')
     p.add_argument('--settle-topic', metavar='TOPIC', help='after the last frame, wait until '
                    'TOPIC (e.g. the SLAM output) has been quiet for --settle-quiet s')
     p.add_argument('--settle-quiet', type=_non_negative_float, metavar='S',
@@ -256,10 +268,15 @@ class PlayerNode(Node):
             self.source.close()
             raise
         spec = self.config.qos_spec
-        self._channels = self.source.channels
+        kept = [i for i, ch in enumerate(self.source.channels)
+                if self.config.publish_tf or ch.topic != TOPICS.tf]
+        self._channels = [self.source.channels[i] for i in kept]
+        #: source channel index -> ours (a dropped /tf has none)
+        self._channel_of = {source: ours for ours, source in enumerate(kept)}
         self._classes = [messages.message_class(ch.type_name) for ch in self._channels]
         self._stream_pubs = [self.create_publisher(cls, ch.topic, self._qos_for(ch, spec))
                              for ch, cls in zip(self._channels, self._classes)]
+        self._odom_index, self._tf_index = self._ground_truth_tf_channel()
         self._clock_pub = (self.create_publisher(Clock, TOPICS.clock, qos.clock_qos())
                            if self.config.clock else None)
         self._tf_pub = self._static_tf_publisher()
@@ -317,9 +334,29 @@ class PlayerNode(Node):
             profile = qos.static_tf_qos()
             profile.reliability = qos.parse_reliability(reliability)
             return profile
+        if channel.type_name == TF_TYPE:
+            profile = qos.tf_qos()
+            profile.reliability = qos.parse_reliability(reliability)
+            return profile
         makers = {IMAGE_TYPE: qos.image_qos, CAMERA_INFO_TYPE: qos.camera_info_qos,
                   ODOMETRY_TYPE: qos.odometry_qos}
         return makers.get(channel.type_name, qos.image_qos)(reliability, spec.depth)
+
+    def _ground_truth_tf_channel(self) -> tuple[Optional[int], Optional[int]]:
+        """(odometry channel, added /tf channel) when /tf is built from the odometry."""
+        if not self.config.publish_tf or any(ch.topic == TOPICS.tf for ch in self._channels):
+            return None, None  # off, or the source replays its own recorded /tf
+        odom = next((i for i, ch in enumerate(self._channels)
+                     if ch.topic == TOPICS.odom and ch.type_name == ODOMETRY_TYPE), None)
+        if odom is None:
+            return None, None
+        publisher = create_tf_publisher(self)
+        if publisher is None:
+            return None, None
+        self._channels.append(Channel(TOPICS.tf, TF_TYPE))
+        self._classes.append(publisher.msg_type)
+        self._stream_pubs.append(publisher)
+        return odom, len(self._channels) - 1
 
     def _static_tf_publisher(self) -> Optional[Publisher]:
         if self.source.rig is None or any(ch.topic == TOPICS.tf_static for ch in self._channels):
@@ -388,10 +425,25 @@ class PlayerNode(Node):
         frame = self.source.load(slot.index)
         shift_ns = slot.stamp_ns - frame.stamp_ns
         outputs = []
-        for channel_index, payload in frame.items:
+        for source_index, payload in frame.items:
+            channel_index = self._channel_of.get(source_index)
+            if channel_index is None:
+                continue  # a recorded /tf with publish_tf off
             msg = self._encode(channel_index, payload, slot.stamp_ns, shift_ns)
             outputs.append((channel_index, msg))
+            if channel_index == self._odom_index:
+                outputs.append((self._tf_index, self._tf_from(msg)))
         return _Prepared(slot, outputs)
+
+    def _tf_from(self, odometry: Any) -> Any:
+        """The /tf message carrying an odometry message's pose, frames and stamp."""
+        if isinstance(odometry, bytes):  # a bag's, published as recorded
+            from rclpy.serialization import deserialize_message
+
+            odometry = deserialize_message(odometry, self._classes[self._odom_index])
+        return messages.tf_message(messages.odometry_to_pose(odometry),
+                                   messages.header_stamp_ns(odometry),
+                                   odometry.header.frame_id, odometry.child_frame_id)
 
     def _encode(self, index: int, payload: Any, stamp_ns: int, shift_ns: int) -> Any:
         channel, cls = self._channels[index], self._classes[index]
@@ -401,9 +453,7 @@ class PlayerNode(Node):
             from rclpy.serialization import deserialize_message
 
             msg = deserialize_message(bytes(payload), cls)
-            recorded = messages.header_stamp_ns(msg)
-            if recorded is not None:
-                messages.set_header_stamp(msg, recorded + shift_ns)
+            messages.shift_header_stamps(msg, shift_ns)
             return msg
         if channel.type_name == IMAGE_TYPE:
             return messages.image_msg(payload, stamp_ns, channel.frame_id)

@@ -50,15 +50,16 @@ TAKE_DELIVERED_S = 0.5
 
 
 def default_topic_types() -> dict[str, str | None]:
-    """What the player and the sim publish: the stream topics, plus ``/tf_static``.
+    """What the player and the sim publish: the stream topics, plus ``/tf`` and ``/tf_static``.
 
-    ``/tf_static`` only where ``tf2_msgs`` imports (the subscription needs its type support;
-    the PyPI wheels lack it unless ``./scripts/setup`` generated it), like the publishers.  Its
-    offered transient-local QoS is what the bag's metadata gets (see ``_subscribe``), as with
-    ``ros2 bag record``, so a replay latches it again.
+    The TF topics only where ``tf2_msgs`` imports (the subscription needs its type support;
+    the PyPI wheels lack it unless ``./scripts/setup`` generated it), like the publishers.
+    ``/tf_static``'s offered transient-local QoS is what the bag's metadata gets (see
+    ``_subscribe``), as with ``ros2 bag record``, so a replay latches it again.
     """
     types: dict[str, str | None] = dict(TOPIC_TYPES)
     if messages.tf2_msgs_available():
+        types[TOPICS.tf] = TF_MESSAGE
         types[TOPICS.tf_static] = TF_MESSAGE
     return types
 
@@ -72,7 +73,7 @@ class RecorderParams:
         format: ``mcap``, ``native`` or ``both``.
         topics: comma-separated topics, each ``/name`` or ``/name:pkg/msg/Type``; '' = the
             player's topics (stereo images and infos, ground-truth odometry, /clock, and
-            /tf_static where tf2_msgs is installed).
+            /tf and /tf_static where tf2_msgs is installed).
         qos: ``auto`` (adapt to publishers), ``reliable`` or ``best_effort``.
         depth: subscription history depth (a deep queue absorbs disk hiccups).
         compression: MCAP chunk compression ``none`` or ``zstd``.

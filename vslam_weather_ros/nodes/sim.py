@@ -1,8 +1,8 @@
 """``ros2 run vslam_weather_ros sim --ros-args -p seq:=urban_default``: the simulator, live.
 
 Publishes what the player publishes (stereo ``rgb8`` images, camera infos, ground-truth odometry
-``map`` -> ``base_link``, ``/clock`` on simulated time, ``/tf_static`` where tf2_msgs is
-installed), straight from
+``map`` -> ``base_link`` and the same transform on ``/tf``, ``/clock`` on simulated time,
+``/tf_static``; both TF topics where tf2_msgs is installed), straight from
 :class:`~vslam_weather_ros.sim.simulator.Simulator` instead of from files.  Paced to the wall
 clock by default (``realtime:=true``: frame i goes out at start + i / rate_hz, or at once when
 rendering is behind); ``realtime:=false`` runs as fast as it renders and publishes ``/clock`` so
@@ -55,6 +55,7 @@ from vslam_weather_ros.frames import body_ned_to_base_flu
 from vslam_weather_ros.nodes.runtime import coerce_parameter, parse_cli, run_node, running, say
 from vslam_weather_ros.playback.gate import SubscriberGate
 from vslam_weather_ros.ros import messages, qos, static_tf
+from vslam_weather_ros.ros.ground_truth_tf import create_tf_publisher
 from vslam_weather_ros.sim.camera_workers import CameraProcesses, live_frames
 from vslam_weather_ros.sim.simulator import DEFAULT_EPOCH_NS, SimConfig, SimFrame, Simulator
 from vslam_weather_ros.topics import FRAME_IDS, TOPICS
@@ -85,6 +86,8 @@ class SimNodeConfig:
         qos: ``reliable`` or ``best_effort`` for images, camera infos and odometry.
         depth: their QoS history depth.
         wait_for_subscribers: hold the first frame until an image topic has this many.
+        publish_tf: the ground truth also on ``/tf`` (``ros.ground_truth_tf``: off when a
+            SLAM node broadcasts a transform to ``base_link`` itself).
         camera_processes: ``true`` renders the two cameras in two processes (one per core,
             as ``generate``), ``false`` both in the node's process (two llvmpipe threads);
             ``auto`` (default) picks processes when this process may run on two or more CPUs
@@ -105,6 +108,7 @@ class SimNodeConfig:
     qos: str = 'reliable'
     depth: int = 10
     wait_for_subscribers: int = 0
+    publish_tf: bool = True
     camera_processes: str = 'auto'
 
     def __post_init__(self) -> None:
@@ -216,7 +220,8 @@ class SimNode(Node):
                                                qos.odometry_qos(spec.reliability, spec.depth))
         self._clock_pub = (self.create_publisher(Clock, TOPICS.clock, qos.clock_qos())
                            if cfg.clock or not cfg.realtime else None)
-        self._tf_pub = static_tf.publish_static_rig_tf(self, cfg.rig, cfg.epoch_ns)
+        self._static_tf_pub = static_tf.publish_static_rig_tf(self, cfg.rig, cfg.epoch_ns)
+        self._tf_pub = create_tf_publisher(self) if cfg.publish_tf else None
         self._infos = {cam: messages.camera_info_msg(cfg.rig, cam, cfg.epoch_ns,
                                                      FRAME_IDS.optical(cam)) for cam in CAMERAS}
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -267,9 +272,12 @@ class SimNode(Node):
             info = self._infos[cam]
             info.header.stamp = messages.stamp_ns_to_msg(stamp)
             self._info_pubs[cam].publish(info)
+        T_map_base = body_ned_to_base_flu(frame.T_ned_body)  # noqa: N806
         self._odom_pub.publish(messages.odometry_msg(
-            body_ned_to_base_flu(frame.T_ned_body), stamp, FRAME_IDS.map, FRAME_IDS.base,
+            T_map_base, stamp, FRAME_IDS.map, FRAME_IDS.base,
             twist=(frame.linear_base_mps, frame.angular_base_radps)))
+        if self._tf_pub is not None:
+            self._tf_pub.publish(messages.tf_message(T_map_base, stamp))
         self.frames += 1
 
     def _wait_for_subscribers(self) -> bool:
@@ -279,7 +287,8 @@ class SimNode(Node):
         subscription matched a moment later would otherwise miss the first frames on it.
         """
         gate = SubscriberGate(self.config.wait_for_subscribers)
-        pubs = [*self._image_pubs.values(), *self._info_pubs.values(), self._odom_pub]
+        pubs = [*self._image_pubs.values(), *self._info_pubs.values(), self._odom_pub,
+                *([self._tf_pub] if self._tf_pub is not None else [])]
         while running():
             counts = [p.get_subscription_count() for p in pubs]
             if gate.update(counts, time.monotonic_ns()):

@@ -320,6 +320,20 @@ def static_tf_message(rig: StereoRig, stamp_ns: int = 0, base_frame: str = BASE_
     return TFMessage(transforms=static_transforms(rig, stamp_ns, base_frame, optical_frames))
 
 
+def tf_message(T_map_base: Pose, stamp_ns: int, frame_id: str = MAP_FRAME,  # noqa: N803
+               child_frame_id: str = BASE_FRAME):  # noqa: ANN201
+    """A ``tf2_msgs/TFMessage`` for ``/tf`` with the one ground-truth transform, or None.
+
+    None when tf2_msgs is not installed, as :func:`static_tf_message`.
+    """
+    if not tf2_msgs_available():
+        return None
+    from tf2_msgs.msg import TFMessage
+
+    return TFMessage(transforms=[transform_stamped(T_map_base, stamp_ns, frame_id,
+                                                   child_frame_id)])
+
+
 # ------------------------------------------------------------------------------- by type name
 
 def message_class(type_name: str):  # noqa: ANN201 - a generated message class
@@ -339,15 +353,31 @@ def message_class(type_name: str):  # noqa: ANN201 - a generated message class
         raise ParameterError(f'message type {type_name!r} is not installed ({err})') from err
 
 
-def set_header_stamp(msg, stamp_ns: int) -> bool:  # noqa: ANN001 - any message
-    """Overwrite ``msg.header.stamp`` if the message has a header; returns whether it did."""
+def _headers(msg) -> list:  # noqa: ANN001 - any message
+    """The message's header, or each transform's of a ``TFMessage`` (which has none itself)."""
     header = getattr(msg, 'header', None)
-    if header is None:
-        return False
-    header.stamp = stamp_ns_to_msg(stamp_ns)
-    return True
+    if header is not None:
+        return [header]
+    return [t.header for t in getattr(msg, 'transforms', ())]
+
+
+def set_header_stamp(msg, stamp_ns: int) -> bool:  # noqa: ANN001 - any message
+    """Overwrite the header stamp(s) (see :func:`_headers`); returns whether there were any."""
+    headers = _headers(msg)
+    stamp = stamp_ns_to_msg(stamp_ns)
+    for header in headers:
+        header.stamp = stamp
+    return bool(headers)
+
+
+def shift_header_stamps(msg, shift_ns: int) -> bool:  # noqa: ANN001 - any message
+    """Move every header stamp (see :func:`_headers`) by ``shift_ns``: a replay's next lap."""
+    headers = _headers(msg)
+    for header in headers:
+        header.stamp = stamp_ns_to_msg(msg_to_stamp_ns(header.stamp) + shift_ns)
+    return bool(headers)
 
 
 def header_stamp_ns(msg) -> Optional[int]:  # noqa: ANN001 - any message
-    header = getattr(msg, 'header', None)
-    return None if header is None else msg_to_stamp_ns(header.stamp)
+    headers = _headers(msg)
+    return msg_to_stamp_ns(headers[0].stamp) if headers else None

@@ -109,6 +109,13 @@ def static_tf_qos() -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def tf_qos() -> QoSProfile:
+    """``/tf``: reliable, volatile, keep-last 100: tf2's DynamicBroadcasterQoS."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 def clock_qos() -> QoSProfile:
     """``/clock``: reliable keep-last 10, like ``ros2 bag play --clock``.
 

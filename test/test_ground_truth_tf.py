@@ -4,24 +4,20 @@ Each frame's ``/tf`` must hold exactly one transform, ``map`` -> ``base_link``, 
 and stamp of the same frame's ``/ground_truth/odom``: from a native folder (built from the
 pose), from an exported bag (its recorded ``/tf`` bytes, restamped on the next lap of a loop),
 from a bag without ``/tf`` (built from the recorded odometry), and from the sim; ``--no-tf``
-publishes none.  The subscriber uses what tf2's TransformListener uses (reliable, keep-last 100).
+publishes none.  The subscriber is reliable with a deep queue, as tf2's TransformListener.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from test.dds_probe import Probe
 from test.helpers import make_native_sequence, running
 from test.ros2_tools import require_ros2_cli, ros2_command, run_ros2
-import threading
-import time
-from typing import Any, Callable, Iterator
+from typing import Iterator
 
 from nav_msgs.msg import Odometry
 import pytest
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from vslam_weather_ros.export import export, open_source
 from vslam_weather_ros.formats import bag as bagfmt
@@ -36,8 +32,6 @@ except ImportError as err:  # a PyPI venv whose set-up did not generate it
     raise ImportError(f'tf2_msgs is not importable ({err}): ./scripts/setup generates it into '
                       f'the venv on the PyPI wheels') from err
 
-LISTENER_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-
 
 @pytest.fixture(scope='module', autouse=True)
 def ros_context() -> Iterator[None]:
@@ -46,41 +40,24 @@ def ros_context() -> Iterator[None]:
     rclpy.try_shutdown()
 
 
-class TfProbe:
-    """Subscribes /tf and /ground_truth/odom on a background executor."""
+class TfProbe(Probe):
+    """Collects /tf and /ground_truth/odom (reliable, deep: as a TransformListener)."""
 
     def __init__(self) -> None:
-        self.node = Node('tf_probe')
-        self.tf: list[TFMessage] = []
-        self.odom: list[Odometry] = []
-        self._cond = threading.Condition()
-        self.node.create_subscription(TFMessage, TOPICS.tf, self._keep(self.tf), LISTENER_QOS)
-        self.node.create_subscription(Odometry, TOPICS.odom, self._keep(self.odom),
-                                      LISTENER_QOS)
-        self._executor = SingleThreadedExecutor()
-        self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
-        self._thread.start()
+        super().__init__({TOPICS.tf: TFMessage, TOPICS.odom: Odometry})
 
-    def _keep(self, into: list) -> Callable[[Any], None]:
-        def on_msg(msg: Any) -> None:
-            with self._cond:
-                into.append(msg)
-                self._cond.notify_all()
-        return on_msg
+    @property
+    def tf(self) -> list[TFMessage]:
+        return self.msgs(TOPICS.tf)
+
+    @property
+    def odom(self) -> list[Odometry]:
+        return self.msgs(TOPICS.odom)
 
     def wait_for(self, tf: int, odom: int, timeout: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while len(self.tf) < tf or len(self.odom) < odom:
-                left = deadline - time.monotonic()
-                assert left > 0, f'{len(self.tf)} /tf and {len(self.odom)} odometry messages'
-                self._cond.wait(left)
-
-    def close(self) -> None:
-        self._executor.shutdown(timeout_sec=1.0)
-        self._thread.join(timeout=2.0)
-        self.node.destroy_node()
+        assert self.wait(lambda: self.count(TOPICS.tf) >= tf and self.count(TOPICS.odom) >= odom,
+                         timeout), f'{self.count(TOPICS.tf)} /tf and {self.count(TOPICS.odom)} ' \
+            'odometry messages'
 
 
 def _assert_tf_is_the_odometry(tfs: list[TFMessage], odoms: list[Odometry]) -> None:

@@ -9,28 +9,24 @@ odometry, rate scaling, loop, pause/step/resume, and each bad input's line and e
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import fields
 from pathlib import Path
 import re
 import signal
 import subprocess
+from test.dds_probe import Probe, probe
 from test.helpers import installed_executable, make_native_sequence, running, textured_image
-import threading
 import time
-from typing import Any, Callable, Iterator
+from typing import Any, Iterator
 
 import cv2
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
-from std_srvs.srv import Trigger
 
 from vslam_weather_ros.formats.native import open_sequence
 from vslam_weather_ros.frames import body_ned_to_base_flu
@@ -49,74 +45,6 @@ def ros_context() -> Iterator[None]:
     rclpy.init()
     yield
     rclpy.try_shutdown()
-
-
-class Probe:
-    """A subscriber node spun on a background thread; records (arrival time, message)."""
-
-    def __init__(self, topics: dict[str, type], *, best_effort: bool = False) -> None:
-        self.node = Node('player_probe')
-        self.got: dict[str, list[tuple[float, Any]]] = {t: [] for t in topics}
-        self._cond = threading.Condition()
-        profile = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT
-                             if best_effort else ReliabilityPolicy.RELIABLE)
-        for topic, cls in topics.items():
-            self.node.create_subscription(cls, topic, self._callback(topic), profile)
-        self._executor = SingleThreadedExecutor()
-        self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
-        self._thread.start()
-
-    def _callback(self, topic: str) -> Callable[[Any], None]:
-        def on_msg(msg: Any) -> None:
-            with self._cond:
-                self.got[topic].append((time.monotonic(), msg))
-                self._cond.notify_all()
-        return on_msg
-
-    def msgs(self, topic: str) -> list[Any]:
-        with self._cond:
-            return [m for _, m in self.got[topic]]
-
-    def wait(self, predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while not predicate():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cond.wait(left)
-        return True
-
-    def count(self, topic: str) -> int:
-        with self._cond:
-            return len(self.got[topic])
-
-    def call(self, service: str, timeout: float = 10.0) -> Trigger.Response:
-        client = self.node.create_client(Trigger, service)
-        try:
-            assert client.wait_for_service(timeout_sec=timeout), f'{service} never appeared'
-            future = client.call_async(Trigger.Request())
-            done = threading.Event()
-            future.add_done_callback(lambda _f: done.set())
-            assert done.wait(timeout), f'{service} did not answer'
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
-
-    def close(self) -> None:
-        self._executor.shutdown(timeout_sec=1.0)
-        self._thread.join(timeout=2.0)
-        self.node.destroy_node()
-
-
-@contextmanager
-def probe(topics: dict[str, type] = STREAMS, **kw: Any) -> Iterator[Probe]:
-    p = Probe(topics, **kw)
-    try:
-        yield p
-    finally:
-        p.close()
 
 
 def player(args: list[str], env: dict[str, str]) -> Any:
@@ -138,8 +66,9 @@ def test_plays_a_native_sequence_with_recorded_stamps(tmp_path: Path, ros_env: d
     seq_path = make_native_sequence(tmp_path / 'data' / 'urban_default', frames=10, width=160,
                                     height=120, sequence_id='urban_default')
     seq = open_sequence(seq_path)
-    with probe() as p, player(['--seq', 'urban_default', '--data-root', str(tmp_path / 'data'),
-                               '--wait-for-subscribers', '1'], ros_env) as proc:
+    with probe(STREAMS) as p, player(['--seq', 'urban_default', '--data-root',
+                                      str(tmp_path / 'data'), '--wait-for-subscribers', '1'],
+                                     ros_env) as proc:
         code, out, err = finish(proc)
         assert code == 0, err
         assert p.wait(lambda: all(p.count(t) == 10 for t in STREAMS), 5), \

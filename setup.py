@@ -34,7 +34,7 @@ setup(
         (f'share/{PACKAGE}', ['package.xml']),
         (os.path.join('share', PACKAGE, 'launch'),
          glob('launch/*.launch.py') + ['launch/launch_common.py']),
-        (os.path.join('share', PACKAGE, 'config'), glob('config/*.yaml')),
+        (os.path.join('share', PACKAGE, 'config'), glob('config/*.yaml') + glob('config/*.rviz')),
     ],
     install_requires=['setuptools'],
     zip_safe=False,

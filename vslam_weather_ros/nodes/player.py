@@ -279,7 +279,7 @@ class PlayerNode(Node):
         self._odom_index, self._tf_index = self._ground_truth_tf_channel()
         self._clock_pub = (self.create_publisher(Clock, TOPICS.clock, qos.clock_qos())
                            if self.config.clock else None)
-        self._tf_pub = self._static_tf_publisher()
+        self._static_tf_pub = self._static_tf_publisher()  # keeps the latched sample alive
         self._latched_sent: set[int] = set()  # latched channels already out (loop laps)
         self._lock = threading.Lock()
         self._wake = threading.Event()

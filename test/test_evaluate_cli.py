@@ -253,3 +253,70 @@ def test_ci_gate_exit_code_names_the_failing_metric(shared: dict, tmp_path: Path
         assert res.returncode == 2 and message in res.stderr, (bad, res.stderr)
     res = run('--min-coverage', '90')
     assert res.returncode == 2 and '--min-coverage' in res.stderr
+
+
+def write_tf_bag(path: Path, est: Trajectory, gt: Trajectory) -> Path:
+    """A rosbags-written bag whose /tf carries the ground truth ``map`` -> ``base_link`` (as the
+    player's) and, in the same messages, a SLAM node's ``/map`` -> ``camera_link`` (a leading
+    slash, as ROS 1 bags write it): the estimate is the second transform only."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    t = ts.types
+
+    def transform(stamp: int, parent: str, child: str, p: np.ndarray, q: np.ndarray) -> object:
+        return t['geometry_msgs/msg/TransformStamped'](
+            header=t['std_msgs/msg/Header'](
+                stamp=t['builtin_interfaces/msg/Time'](sec=stamp // 10**9,
+                                                       nanosec=stamp % 10**9),
+                frame_id=parent),
+            child_frame_id=child,
+            transform=t['geometry_msgs/msg/Transform'](
+                translation=t['geometry_msgs/msg/Vector3'](x=p[0], y=p[1], z=p[2]),
+                rotation=t['geometry_msgs/msg/Quaternion'](x=q[1], y=q[2], z=q[3], w=q[0])))
+
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection('/tf', 'tf2_msgs/msg/TFMessage', typestore=ts)
+        for i, (stamp, p, q) in enumerate(zip(est.stamps_ns, est.positions_m, est.quats_wxyz)):
+            stamp = int(stamp)
+            msg = t['tf2_msgs/msg/TFMessage'](transforms=[
+                transform(stamp, 'map', 'base_link', gt.positions_m[i], gt.quats_wxyz[i]),
+                transform(stamp, '/map', 'camera_link', p, q)])
+            writer.write(conn, stamp + 7_000_000, ts.serialize_cdr(msg, 'tf2_msgs/msg/TFMessage'))
+    return path
+
+
+def test_estimate_from_one_transform_of_tf(shared: dict, tmp_path: Path,
+                                           ros_env: dict[str, str]) -> None:
+    """``--tf map:camera_link``: a SLAM node that publishes its pose only on /tf."""
+    est: Trajectory = shared['est']
+    bag = write_tf_bag(tmp_path / 'tf_bag', est, shared['gt'])
+    for source in (bag, next(bag.glob('*.mcap'))):  # the rosbag2 folder and the bare file
+        got = load_trajectory(source, tf_frames=('map', 'camera_link'))
+        np.testing.assert_array_equal(got.stamps_ns, est.stamps_ns)
+        np.testing.assert_allclose(got.positions_m, est.positions_m, atol=1e-12)
+        np.testing.assert_allclose(got.quats_wxyz, est.quats_wxyz, atol=1e-12)
+        assert (got.frame_id, got.child_frame_id) == ('map', 'camera_link')
+    exe = str(installed_executable('evaluate'))
+
+    def evaluate_cli(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([exe, '--gt', str(shared['native']), '--est', *args],
+                              capture_output=True, text=True, env=ros_env, timeout=120)
+
+    ok = evaluate_cli(str(bag), '--tf', 'map:camera_link', '--no-plots')
+    assert ok.returncode == 0, ok.stderr
+    expected = evaluate(shared['gt'], est).paper_error_m
+    assert f'{expected:.3f}' in ok.stdout, (expected, ok.stdout)
+    tum = write_tum(tmp_path / 'est.txt', est)
+    for args, message in (
+            ((str(bag), '--tf', 'map:nope'),
+             'no transform map:nope; transforms there: map:base_link, map:camera_link'),
+            ((str(bag), '--tf', 'camera_link'), 'expected PARENT:CHILD'),
+            ((str(bag), '--tf', 'map:camera_link', '--topic', '/tf_static'),
+             "no TFMessage topic '/tf_static'"),
+            ((str(tum), '--tf', 'map:camera_link'), '--topic and --tf only apply to bags')):
+        res = evaluate_cli(*args)
+        assert res.returncode == 1, (args, res.stderr)
+        assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1, \
+            (args, res.stderr)

@@ -20,7 +20,7 @@ from vslam_weather_ros.evaluation import gate
 from vslam_weather_ros.evaluation.metrics import evaluate, EvaluationConfig, EvaluationResult
 from vslam_weather_ros.evaluation.report import format_summary, write_report
 from vslam_weather_ros.evaluation.trajectory import (
-    EST_FRAMES, load_trajectory, optical_to_base, read_bag, Trajectory)
+    EST_FRAMES, load_trajectory, optical_to_base, parse_tf_frames, read_bag, Trajectory)
 from vslam_weather_ros.topics import TOPICS
 
 PROG = 'evaluate'
@@ -73,7 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "ORB-SLAM3's CameraTrajectory.txt), converted through the rig")
     parser.add_argument('--topic', default=None,
                         help='pose topic in an estimate bag (default: the only '
-                        'Odometry/PoseStamped topic)')
+                        'Odometry/PoseStamped topic; with --tf: /tf)')
+    parser.add_argument('--tf', metavar='PARENT:CHILD', default=None,
+                        help="the estimate is this transform of the bag's TF topic, e.g. "
+                        'map:camera_link for a SLAM node that publishes its pose only on /tf '
+                        "(a direct transform, not a chain; the camera's optical frame with "
+                        '--est-frame left_optical)')
     parser.add_argument('--gt-topic', default=TOPICS.odom,
                         help='ground-truth topic when --gt is a bag (default %(default)s)')
     parser.add_argument('--out', type=Path, default=None,
@@ -140,7 +145,8 @@ class EvaluateRun:
 
 def run(args: argparse.Namespace, config: EvaluationConfig) -> EvaluateRun:
     gt = load_ground_truth(args.gt, data_root=args.data_root, topic=args.gt_topic)
-    est = load_trajectory(args.est, topic=args.topic)
+    tf_frames = parse_tf_frames(args.tf) if args.tf else None
+    est = load_trajectory(args.est, topic=args.topic, tf_frames=tf_frames)
     if args.est_frame == 'left_optical':
         est = optical_to_base(est, ground_truth_rig(args.gt, data_root=args.data_root))
     result = evaluate(gt, est, config)

@@ -4,8 +4,9 @@ A :class:`Trajectory` is what every source turns into: int64 nanosecond stamps, 
 metres and w-x-y-z quaternions of ``T_frame_child`` (by default ``map`` -> ``base_link``, REP-103
 FLU).  Sources: TUM text files (what most SLAM systems write), header-driven CSV, rosbag2
 folders / bare MCAP files (``nav_msgs/Odometry``, ``geometry_msgs/PoseStamped`` or
-``PoseWithCovarianceStamped``, read without rclpy through ``rosbags`` or ``mcap_ros2``) and the
-ground truth of a native sequence folder (car pose, NED -> FLU).
+``PoseWithCovarianceStamped``, read without rclpy through ``rosbags`` or ``mcap_ros2``; or one
+transform of a ``tf2_msgs/TFMessage`` topic, for SLAM nodes that publish their pose only on
+``/tf``) and the ground truth of a native sequence folder (car pose, NED -> FLU).
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ if TYPE_CHECKING:
 #: Message types a bag topic may carry (rosbags spelling).
 POSE_MSGTYPES = ('nav_msgs/msg/Odometry', 'geometry_msgs/msg/PoseStamped',
                  'geometry_msgs/msg/PoseWithCovarianceStamped')
+TF_MSGTYPE = 'tf2_msgs/msg/TFMessage'
+#: The TF topic ``read_bag(..., tf_frames=...)`` reads when no topic is given.
+TF_TOPIC = '/tf'
 
 
 @dataclass(frozen=True)
@@ -341,6 +345,39 @@ def _pose_of(msg: object) -> tuple[int, list[float], list[float], str, str]:
     return stamp_ns, [p.x, p.y, p.z], [q.w, q.x, q.y, q.z], header.frame_id, child
 
 
+def parse_tf_frames(text: str) -> tuple[str, str]:
+    """``'map:camera_link'`` -> ``('map', 'camera_link')`` (``--tf``); EvaluationError if not."""
+    parent, sep, child = text.partition(':')
+    if not sep or not parent.strip('/') or not child.strip('/') or ':' in child:
+        raise EvaluationError(f'--tf {text!r}: expected PARENT:CHILD, e.g. map:camera_link')
+    return parent.strip('/'), child.strip('/')
+
+
+def _tf_poses(messages: Iterable[object], frames: tuple[str, str], where: str
+              ) -> Iterable[tuple[int, list[float], list[float], str, str]]:
+    """Poses of the one transform ``frames`` (parent, child) in decoded TFMessages.
+
+    Frame names compare without a leading ``/`` (ROS 1 bags).  Only the direct transform is
+    read: a chain (``map`` -> ``odom`` -> ``base_link``) would need tf2's interpolation.
+    """
+    seen: set[tuple[str, str]] = set()
+    found = False
+    for msg in messages:
+        for t in msg.transforms:  # type: ignore[attr-defined]
+            pair = (t.header.frame_id.lstrip('/'), t.child_frame_id.lstrip('/'))
+            seen.add(pair)
+            if pair != frames:
+                continue
+            found = True
+            stamp_ns = int(t.header.stamp.sec) * 1_000_000_000 + int(t.header.stamp.nanosec)
+            tr, q = t.transform.translation, t.transform.rotation
+            yield stamp_ns, [tr.x, tr.y, tr.z], [q.w, q.x, q.y, q.z], pair[0], pair[1]
+    if not found:
+        have = ', '.join(f'{a}:{b}' for a, b in sorted(seen)) or 'none'
+        raise EvaluationError(f'{where}: no transform {frames[0]}:{frames[1]}; '
+                              f'transforms there: {have}')
+
+
 def _collect(items: Iterable[tuple[int, list[float], list[float], str, str]],
              source: str) -> Trajectory:
     stamps, pos, quat = [], [], []
@@ -356,21 +393,32 @@ def _collect(items: Iterable[tuple[int, list[float], list[float], str, str]],
                                     child_frame_id=child, source=source)
 
 
-def read_bag(path: Path | str, topic: str | None = None) -> Trajectory:
+def read_bag(path: Path | str, topic: str | None = None,
+             tf_frames: tuple[str, str] | None = None) -> Trajectory:
     """Poses of one topic of a rosbag2 folder (sqlite3 or MCAP) or of a bare ``.mcap`` file.
 
     Header stamps, not receive times, are used: the estimate must be compared at the time of the
     image it was computed from.  With no ``topic`` the single pose topic of the bag is taken.
+    ``tf_frames`` (parent, child) reads that transform from the TFMessage topic ``topic``
+    (default ``/tf``) instead.
     """
     path = Path(path)
     if path.is_file() and path.suffix == '.mcap' and not (path.parent / 'metadata.yaml').exists():
-        return _read_bare_mcap(path, topic)
+        return _read_bare_mcap(path, topic, tf_frames)
     bag_dir = path.parent if path.is_file() else path
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.typesys import get_typestore, Stores
 
     try:
         with AnyReader([bag_dir], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+            if tf_frames is not None:
+                tf_topic = _pick_tf_topic([(c.topic, c.msgtype) for c in reader.connections],
+                                          topic, bag_dir)
+                chosen = [c for c in reader.connections if c.topic == tf_topic]
+                where = f'{bag_dir}:{tf_topic}'
+                msgs = (reader.deserialize(raw, conn.msgtype)
+                        for conn, _, raw in reader.messages(connections=chosen))
+                return _collect(_tf_poses(msgs, tf_frames, where), where)
             pose_conns = [c for c in reader.connections if c.msgtype in POSE_MSGTYPES]
             conns = _pick_topic([(c.topic, c.msgtype) for c in pose_conns],
                                 [(c.topic, c.msgtype) for c in reader.connections], topic,
@@ -400,7 +448,16 @@ def _pick_topic(pose_topics: list[tuple[str, str]], all_topics: list[tuple[str, 
         f'{where}: several pose topics ({", ".join(names)}); choose one with --topic')
 
 
-def _read_bare_mcap(path: Path, topic: str | None) -> Trajectory:
+def _pick_tf_topic(all_topics: list[tuple[str, str]], topic: str | None, where: Path) -> str:
+    wanted = topic or TF_TOPIC
+    if (wanted, TF_MSGTYPE) in all_topics:
+        return wanted
+    have = ', '.join(f'{t} ({m})' for t, m in sorted(set(all_topics))) or 'none'
+    raise EvaluationError(f'{where}: no TFMessage topic {wanted!r}; topics: {have}')
+
+
+def _read_bare_mcap(path: Path, topic: str | None,
+                    tf_frames: tuple[str, str] | None = None) -> Trajectory:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -414,6 +471,11 @@ def _read_bare_mcap(path: Path, topic: str | None) -> Trajectory:
             schemas = summary.schemas if summary else {}
             topics = [(ch.topic, schemas[ch.schema_id].name if ch.schema_id in schemas else '?')
                       for ch in channels]
+            if tf_frames is not None:
+                tf_topic = _pick_tf_topic(topics, topic, path)
+                where = f'{path}:{tf_topic}'
+                msgs = (msg for _, _, _, msg in reader.iter_decoded_messages(topics=[tf_topic]))
+                return _collect(_tf_poses(msgs, tf_frames, where), where)
             pose_topics = [(t, m) for t, m in topics if m in names]
             chosen = _pick_topic(pose_topics, topics, topic, path)
             items = (_pose_of(msg) for _, _, _, msg in
@@ -482,21 +544,25 @@ def is_bag(path: Path) -> bool:
         '.mcap', '.db3')
 
 
-def load_trajectory(path: Path | str, *, topic: str | None = None) -> Trajectory:
-    """Read any supported source, chosen by what the path is (folder kind, then suffix)."""
+def load_trajectory(path: Path | str, *, topic: str | None = None,
+                    tf_frames: tuple[str, str] | None = None) -> Trajectory:
+    """Read any supported source, chosen by what the path is (folder kind, then suffix).
+
+    ``topic`` and ``tf_frames`` apply to bags (see :func:`read_bag`).
+    """
     path = Path(path)
     if not path.exists():
         raise EvaluationError(f'{path}: no such file or folder')
     if is_native_sequence(path):
         return read_native_ground_truth(path)
     if is_bag(path):
-        return read_bag(path, topic)
+        return read_bag(path, topic, tf_frames)
     if path.is_dir():
         raise EvaluationError(
             f'{path}: folder is neither a native sequence (airsim_rec.txt) nor a rosbag2 bag '
             f'(metadata.yaml)')
-    if topic is not None:
-        raise EvaluationError(f'{path}: --topic only applies to bags')
+    if topic is not None or tf_frames is not None:
+        raise EvaluationError(f'{path}: --topic and --tf only apply to bags')
     if path.suffix.lower() in ('.csv', '.tsv'):
         return read_csv(path)
     return read_tum(path)

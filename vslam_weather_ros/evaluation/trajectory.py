@@ -333,10 +333,15 @@ def write_csv(path: Path | str, traj: Trajectory) -> Path:
 # --------------------------------------------------------------------------------------------
 # bags
 
+def _stamp_ns(stamp: object) -> int:
+    """A ``builtin_interfaces/Time`` of any reader's decoding -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)  # type: ignore[attr-defined]
+
+
 def _pose_of(msg: object) -> tuple[int, list[float], list[float], str, str]:
     """(stamp_ns, xyz, wxyz, frame, child) of an Odometry / PoseStamped-like message."""
     header = msg.header  # type: ignore[attr-defined]
-    stamp_ns = int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+    stamp_ns = _stamp_ns(header.stamp)
     pose = msg.pose  # type: ignore[attr-defined]
     child = getattr(msg, 'child_frame_id', '') or ''
     if hasattr(pose, 'pose'):  # Odometry / PoseWithCovarianceStamped carry PoseWithCovariance
@@ -369,9 +374,9 @@ def _tf_poses(messages: Iterable[object], frames: tuple[str, str], where: str
             if pair != frames:
                 continue
             found = True
-            stamp_ns = int(t.header.stamp.sec) * 1_000_000_000 + int(t.header.stamp.nanosec)
             tr, q = t.transform.translation, t.transform.rotation
-            yield stamp_ns, [tr.x, tr.y, tr.z], [q.w, q.x, q.y, q.z], pair[0], pair[1]
+            yield (_stamp_ns(t.header.stamp), [tr.x, tr.y, tr.z], [q.w, q.x, q.y, q.z],
+                   pair[0], pair[1])
     if not found:
         have = ', '.join(f'{a}:{b}' for a, b in sorted(seen)) or 'none'
         raise EvaluationError(f'{where}: no transform {frames[0]}:{frames[1]}; '

@@ -33,6 +33,7 @@ from vslam_weather_ros.frames import (
     base_to_optical, Pose, quat_flu_to_ned, quat_ned_to_flu, vec_flu_to_ned, vec_ned_to_flu)
 from vslam_weather_ros.recording.assembler import StereoAssembler, StereoFrame
 from vslam_weather_ros.recording.stats import RecordingStats
+from vslam_weather_ros.stamps import stamp_to_ns
 from vslam_weather_ros.topics import FRAME_IDS, TOPICS
 import yaml
 
@@ -115,7 +116,7 @@ def _bag_source(path: Path) -> ExportSource:
         with bagfmt.open_bag(path) as rd:
             for m in rd.messages([TOPICS.left_image, TOPICS.right_image, TOPICS.odom]):
                 msg = bagfmt.deserialize(m.data, m.msgtype)
-                stamp = msg.header.stamp.sec * bagfmt.NS_PER_S + msg.header.stamp.nanosec
+                stamp = stamp_to_ns(msg.header.stamp)
                 if m.topic in cams:
                     out = assembler.add_image(cams[m.topic], stamp, bagfmt.image_rgb(msg))
                 else:

@@ -20,6 +20,7 @@ import numpy as np
 
 from vslam_weather_ros.errors import EvaluationError, VslamWeatherError
 from vslam_weather_ros.frames import matrix_to_quat, quat_normalize, quat_to_matrix
+from vslam_weather_ros.stamps import ns_to_seconds_text, seconds_text_to_ns, stamp_to_ns
 
 if TYPE_CHECKING:
     from vslam_weather_ros.camera import StereoRig
@@ -126,32 +127,6 @@ class Trajectory:
     @property
     def duration_s(self) -> float:
         return float(self.stamps_ns[-1] - self.stamps_ns[0]) * 1e-9 if len(self) > 1 else 0.0
-
-
-# --------------------------------------------------------------------------------------------
-# time stamps as text
-
-def seconds_text_to_ns(text: str) -> int:
-    """``'12.000000123'`` -> 12000000123 exactly (a float would lose ns on epoch stamps)."""
-    raw = text.strip()
-    if not raw or any(c in raw for c in 'eEnN'):  # exponent, nan, inf: go through float
-        value = float(raw)
-        if not np.isfinite(value):
-            raise ValueError(f'stamp {raw!r} is not finite')
-        return int(round(value * 1e9))
-    sign = -1 if raw.startswith('-') else 1
-    whole, _, frac = raw.lstrip('+-').partition('.')
-    if not (whole or frac) or not (whole or '0').isdigit() or (frac and not frac.isdigit()):
-        raise ValueError(f'stamp {raw!r} is not a number')
-    frac9 = (frac + '000000000')[:9]
-    rounding = 1 if len(frac) > 9 and frac[9] >= '5' else 0
-    return sign * (int(whole or '0') * 1_000_000_000 + int(frac9) + rounding)
-
-
-def ns_to_seconds_text(stamp_ns: int) -> str:
-    sign = '-' if stamp_ns < 0 else ''
-    secs, nsec = divmod(abs(int(stamp_ns)), 1_000_000_000)
-    return f'{sign}{secs}.{nsec:09d}'
 
 
 # --------------------------------------------------------------------------------------------
@@ -333,15 +308,10 @@ def write_csv(path: Path | str, traj: Trajectory) -> Path:
 # --------------------------------------------------------------------------------------------
 # bags
 
-def _stamp_ns(stamp: object) -> int:
-    """A ``builtin_interfaces/Time`` of any reader's decoding -> integer nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)  # type: ignore[attr-defined]
-
-
 def _pose_of(msg: object) -> tuple[int, list[float], list[float], str, str]:
     """(stamp_ns, xyz, wxyz, frame, child) of an Odometry / PoseStamped-like message."""
     header = msg.header  # type: ignore[attr-defined]
-    stamp_ns = _stamp_ns(header.stamp)
+    stamp_ns = stamp_to_ns(header.stamp)
     pose = msg.pose  # type: ignore[attr-defined]
     child = getattr(msg, 'child_frame_id', '') or ''
     if hasattr(pose, 'pose'):  # Odometry / PoseWithCovarianceStamped carry PoseWithCovariance
@@ -375,7 +345,7 @@ def _tf_poses(messages: Iterable[object], frames: tuple[str, str], where: str
                 continue
             found = True
             tr, q = t.transform.translation, t.transform.rotation
-            yield (_stamp_ns(t.header.stamp), [tr.x, tr.y, tr.z], [q.w, q.x, q.y, q.z],
+            yield (stamp_to_ns(t.header.stamp), [tr.x, tr.y, tr.z], [q.w, q.x, q.y, q.z],
                    pair[0], pair[1])
     if not found:
         have = ', '.join(f'{a}:{b}' for a, b in sorted(seen)) or 'none'

@@ -39,10 +39,10 @@ from rosbags.typesys import get_typestore, Stores
 from vslam_weather_ros.camera import StereoRig
 from vslam_weather_ros.errors import RecorderError, SequenceError
 from vslam_weather_ros.frames import base_to_optical, Pose
+from vslam_weather_ros.stamps import NS_PER_S, split_ns
 from vslam_weather_ros.topics import FRAME_IDS, TOPIC_TYPES, TOPICS
 import yaml
 
-NS_PER_S = 1_000_000_000
 IMAGE = 'sensor_msgs/msg/Image'
 CAMERA_INFO = 'sensor_msgs/msg/CameraInfo'
 ODOMETRY = 'nav_msgs/msg/Odometry'
@@ -640,7 +640,7 @@ def _one_line(err: BaseException) -> str:
 # ------------------------------------------------------------------------- messages without ROS
 
 def _time(stamp_ns: int) -> Any:
-    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    sec, nanosec = split_ns(stamp_ns)
     return typestore().types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
 
 

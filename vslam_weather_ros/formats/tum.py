@@ -17,21 +17,16 @@ import numpy as np
 
 from vslam_weather_ros.errors import SequenceError
 from vslam_weather_ros.frames import Pose
+from vslam_weather_ros.stamps import ns_to_seconds_text, seconds_text_to_ns
 
 POSES = ('base', 'left_optical')
 HEADER = '# timestamp tx ty tz qx qy qz qw'
 
 
-def stamp_text(stamp_ns: int) -> str:
-    """Integer nanoseconds -> ``sec.nnnnnnnnn`` (exact)."""
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    return f'{sec}.{nsec:09d}'
-
-
 def pose_line(stamp_ns: int, pose: Pose) -> str:
     x, y, z = (repr(float(v)) for v in pose.position)
     w, qx, qy, qz = (repr(float(v)) for v in pose.quat_wxyz)
-    return f'{stamp_text(stamp_ns)} {x} {y} {z} {qx} {qy} {qz} {w}'
+    return f'{ns_to_seconds_text(stamp_ns)} {x} {y} {z} {qx} {qy} {qz} {w}'
 
 
 def write_tum(path: str | os.PathLike[str], poses: Iterable[tuple[int, Pose]]) -> int:
@@ -62,9 +57,8 @@ def read_tum(path: str | os.PathLike[str]) -> Iterator[tuple[int, Pose]]:
         fields = line.split()
         if len(fields) != 8:
             raise SequenceError(f'{path}:{n}: expected 8 fields, got {len(fields)}')
-        sec, _, frac = fields[0].partition('.')
         try:
-            stamp = int(sec) * 1_000_000_000 + int((frac + '000000000')[:9] or 0)
+            stamp = seconds_text_to_ns(fields[0])
             values = [float(v) for v in fields[1:]]
         except ValueError as err:
             raise SequenceError(f'{path}:{n}: not numeric ({err})') from err

@@ -19,8 +19,7 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from vslam_weather_ros.errors import ParameterError
-
-NS_PER_S = 1_000_000_000
+from vslam_weather_ros.stamps import NS_PER_S
 
 
 @dataclass(frozen=True)

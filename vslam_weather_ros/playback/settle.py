@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import threading
 from typing import Optional
 
-NS_PER_S = 1_000_000_000
+from vslam_weather_ros.stamps import NS_PER_S
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from vslam_weather_ros.formats.native import SequenceMeta, SequenceWriter
 from vslam_weather_ros.frames import base_flu_to_body_ned
 from vslam_weather_ros.recording.assembler import StereoAssembler, StereoFrame
 from vslam_weather_ros.recording.stats import RecordingStats
+from vslam_weather_ros.stamps import stamp_to_ns
 from vslam_weather_ros.topics import TOPICS, Topics
 
 FORMATS = ('mcap', 'native', 'both')
@@ -205,11 +206,11 @@ class Recorder:
         camera = self._image_topics.get(topic)
         if camera is not None:
             msg = bagfmt.deserialize(data, bagfmt.IMAGE)
-            stamp = msg.header.stamp.sec * bagfmt.NS_PER_S + msg.header.stamp.nanosec
+            stamp = stamp_to_ns(msg.header.stamp)
             self._write_frames(self._assembler.add_image(camera, stamp, bagfmt.image_rgb(msg)))
         elif topic == self.config.topics.odom:
             msg = bagfmt.deserialize(data, bagfmt.ODOMETRY)
-            stamp = msg.header.stamp.sec * bagfmt.NS_PER_S + msg.header.stamp.nanosec
+            stamp = stamp_to_ns(msg.header.stamp)
             body = base_flu_to_body_ned(bagfmt.odometry_pose(msg))
             self._write_frames(self._assembler.add_pose(stamp, body))
         elif topic in self._info_topics and self._info_topics[topic] not in self._infos:

@@ -35,9 +35,10 @@ from sensor_msgs.msg import CameraInfo, Image
 from vslam_weather_ros.camera import CAMERAS, StereoRig
 from vslam_weather_ros.errors import ParameterError
 from vslam_weather_ros.frames import base_to_optical, Pose, quat_normalize
+from vslam_weather_ros.stamps import split_ns
+from vslam_weather_ros.stamps import stamp_to_ns as msg_to_stamp_ns
 from vslam_weather_ros.topics import FRAME_IDS
 
-NS_PER_S = 1_000_000_000
 
 #: Default frame ids (REP-105, from ``topics.FRAME_IDS``); nodes take them as parameters.
 MAP_FRAME = FRAME_IDS.map
@@ -57,13 +58,8 @@ def stamp_ns_to_msg(stamp_ns: int) -> Time:
     stamp_ns = int(stamp_ns)
     if stamp_ns < 0:
         raise ParameterError(f'stamp {stamp_ns} ns is negative; ROS time starts at 0')
-    sec, nanosec = divmod(stamp_ns, NS_PER_S)
+    sec, nanosec = split_ns(stamp_ns)
     return Time(sec=sec, nanosec=nanosec)
-
-
-def msg_to_stamp_ns(stamp: Time) -> int:
-    """``builtin_interfaces/Time`` (or a header's stamp) -> integer nanoseconds."""
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
 def clock_msg(stamp_ns: int) -> Clock:

@@ -21,8 +21,8 @@ from vslam_weather_ros.catalog import parse_sequence_id, SequenceSpec
 from vslam_weather_ros.cli import sweep
 from vslam_weather_ros.evaluation.pattern import as_tracked_m, check_pattern
 from vslam_weather_ros.evaluation.row_store import load_row
-from vslam_weather_ros.evaluation.table import (markdown_table, PAPER_TABLE3, SweepRow,
-                                                tracking_table)
+from vslam_weather_ros.evaluation.table import (bar_text, markdown_table, PAPER_TABLE3,
+                                                SweepRow, tracking_table)
 from vslam_weather_ros.render_host import current_render_host
 from vslam_weather_ros.sim.code_digest import weather_code_digest, world_code_digest
 
@@ -482,3 +482,10 @@ def test_published_rows_stay_resumable() -> None:
     loop_closing_on = [p['row'] for p in published.values() if p['settings']['loop_closing']]
     verdicts = {c.name: c.verdict for c in check_pattern(loop_closing_on)}
     assert verdicts['terrain far harder than urban'] in ('pass', 'fail'), verdicts
+
+
+def test_bar_labels_stay_plain_numbers() -> None:
+    """The chart's labels: no scientific notation for the lost terrain rows' 100+ m."""
+    assert [bar_text(v) for v in (0.532, 6.34, 48.07, 114.87, 1234.5)] == [
+        '0.53', '6.3', '48', '115', '1234']
+    assert bar_text(float('nan')) == ''

@@ -245,6 +245,14 @@ def _opt(value: float | None) -> str:
     return '' if value is None else f'{value:.6f}'
 
 
+def bar_text(metres: float) -> str:
+    """A bar's label: two significant figures, whole metres from 100 m (``115``, not
+    ``1.1e+02``, which is what ``.2g`` writes there)."""
+    if math.isnan(metres):
+        return ''
+    return f'{metres:.0f}' if abs(metres) >= 100 else f'{metres:.2g}'
+
+
 def bar_chart(path: Path, rows: Sequence[SweepRow], *, title: str = '') -> Path:
     """Error per weather condition, urban and terrain bars side by side (log scale if wide)."""
     import numpy as np
@@ -275,7 +283,7 @@ def bar_chart(path: Path, rows: Sequence[SweepRow], *, title: str = '') -> Path:
     for k, world in enumerate(WORLD_ORDER):
         offs = x + (k - 0.5) * width
         bars = ax.bar(offs, values[world], width, label=world, color=colors[world])
-        ax.bar_label(bars, labels=['' if math.isnan(v) else f'{v:.2g}' for v in values[world]],
+        ax.bar_label(bars, labels=[bar_text(v) for v in values[world]],
                      fontsize=7, padding=1)
         for xi, is_lost in zip(offs, lost[world]):
             if is_lost:

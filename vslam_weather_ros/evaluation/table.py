@@ -246,8 +246,10 @@ def _opt(value: float | None) -> str:
 
 
 def bar_text(metres: float) -> str:
-    """A bar's label: two significant figures, whole metres from 100 m (``115``, not
-    ``1.1e+02``, which is what ``.2g`` writes there)."""
+    """A bar's label: two significant figures, whole metres from 100 m on.
+
+    ``.2g`` alone writes ``1.1e+02`` for the lost terrain rows' 115 m.
+    """
     if math.isnan(metres):
         return ''
     return f'{metres:.0f}' if abs(metres) >= 100 else f'{metres:.2g}'

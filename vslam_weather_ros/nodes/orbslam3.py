@@ -40,6 +40,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from vslam_weather_ros.errors import ParameterError, VslamWeatherError
+from vslam_weather_ros.stamps import ns_to_seconds_text
 from vslam_weather_ros.topics import FRAME_IDS
 
 PROG = 'orbslam3'
@@ -281,14 +282,15 @@ def make_node(args: argparse.Namespace):  # -> rclpy Node (imported here: offlin
                 self._queue.wake()  # the worker starts ORB-SLAM3 now
 
         def _on_image(self, camera: str, msg: Image, info: dict) -> None:
+            stamp_ns = messages.msg_to_stamp_ns(msg.header.stamp)
             missing = self._gaps.seen(camera, int(info.get('publication_sequence_number', 0)))
             if missing:
                 self.get_logger().warning(
                     f'{missing} {camera} image(s) lost in transport before stamp '
-                    f'{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} (the publisher '
+                    f'{ns_to_seconds_text(stamp_ns)} (the publisher '
                     f'history moved on; raise its depth or lower the rate); '
                     f'{self._gaps.lost} so far', throttle_duration_sec=5.0)
-            pair = self._pairs.add(camera, messages.msg_to_stamp_ns(msg.header.stamp), msg)
+            pair = self._pairs.add(camera, stamp_ns, msg)
             if pair is None or self.failure is not None:
                 return
             stamp, left, right = pair

@@ -138,6 +138,29 @@ class StageProbe:
         same = bool(np.array_equal(self.rgba[..., :3], self.rgb))
         return 1000.0 * (c1 - c0), 1000.0 * (c2 - c1), same
 
+    def untextured_raster(self) -> float:
+        """Rasterisation CPU ms of the culled scene with every texture unbound (then restored).
+
+        Why: on llvmpipe the fragments' texture sampling is what separates the scene from its
+        flat-shaded floor, and that floor is what no geometry merge or culling can go below.
+        MuJoCo takes a geom's texture from its scene entry (``texid``, set by
+        ``mjv_updateScene``) or else from the context's copy of ``mat_texid``; clearing both
+        untextures this probe's next draw only.
+        """
+        geoms = [self.scene.geoms[i] for i in range(self.scene.ngeom)]
+        texids = [g.texid for g in geoms]
+        saved = np.array(self.ctx.mat_texid, copy=True)
+        self.ctx.mat_texid[:] = -1
+        for geom in geoms:
+            geom.texid = -1
+        try:
+            _, raster_ms, _ = self.draw()
+        finally:
+            self.ctx.mat_texid[:] = saved
+            for geom, texid in zip(geoms, texids):
+                geom.texid = texid
+        return raster_ms
+
     def kinds(self) -> np.ndarray:
         """Kind name of each geom in the culled scene (``'other'`` for decor geoms)."""
         n = self.scene.ngeom
@@ -173,6 +196,7 @@ def print_stages(world: str, model: mujoco.MjModel, data: mujoco.MjData, rig: St
     probe = StageProbe(model, rig, far)
     stages: dict[str, list[float]] = {'update+cull': [], 'draw calls': [], 'raster': [],
                                       'readback': []}
+    untextured: list[float] = []
     overdraw, per_kind, draws = [], {}, {}
     colour: dict[str, list[float]] = {'RGBA': [], 'RGB': []}
     identical = True
@@ -185,6 +209,7 @@ def print_stages(world: str, model: mujoco.MjModel, data: mujoco.MjData, rig: St
                 stages['draw calls'].append(call_ms)
                 stages['raster'].append(raster_ms)
                 stages['readback'].append(probe.read())
+                untextured.append(probe.untextured_raster())
                 rgba_ms, rgb_ms, same = probe.colour_both_ways()
                 colour['RGBA'].append(rgba_ms)
                 colour['RGB'].append(rgb_ms)
@@ -201,6 +226,10 @@ def print_stages(world: str, model: mujoco.MjModel, data: mujoco.MjData, rig: St
     total = sum(statistics.median(v) for v in stages.values())
     line = ', '.join(f'{name} {statistics.median(v):.2f}' for name, v in stages.items())
     print(f'  {world} left camera, median CPU ms: {line} (sum {total:.1f})')
+    raster_ms, flat_ms = statistics.median(stages['raster']), statistics.median(untextured)
+    print(f'  {world} raster without textures {flat_ms:.2f} ms: texture sampling is '
+          f'{raster_ms - flat_ms:.2f} ms ({100 * (1 - flat_ms / max(raster_ms, 1e-9)):.0f} %) '
+          f'of the raster')
     rgba_ms, rgb_ms = (statistics.median(colour[k]) for k in ('RGBA', 'RGB'))
     print(f'  {world} colour readback: RGBA glReadPixels {rgba_ms:.2f} ms, RGB mjr_readPixels '
           f'(the ceiling) {rgb_ms:.2f} ms, ratio {rgba_ms / max(rgb_ms, 1e-9):.2f}; '

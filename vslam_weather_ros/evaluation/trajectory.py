@@ -19,8 +19,9 @@ from typing import Iterable, Sequence, TYPE_CHECKING
 import numpy as np
 
 from vslam_weather_ros.errors import EvaluationError, VslamWeatherError
-from vslam_weather_ros.frames import matrix_to_quat, quat_normalize, quat_to_matrix
-from vslam_weather_ros.stamps import ns_to_seconds_text, seconds_text_to_ns, stamp_to_ns
+from vslam_weather_ros.formats import tum
+from vslam_weather_ros.frames import matrix_to_quat, Pose, quat_normalize, quat_to_matrix
+from vslam_weather_ros.stamps import seconds_text_to_ns, stamp_to_ns
 
 if TYPE_CHECKING:
     from vslam_weather_ros.camera import StereoRig
@@ -136,43 +137,31 @@ def read_tum(path: Path | str) -> Trajectory:
     """TUM RGB-D format: ``timestamp tx ty tz qx qy qz qw`` per line (seconds; ``#`` comments)."""
     path = Path(path)
     stamps: list[int] = []
-    rows: list[list[float]] = []
+    positions: list[np.ndarray] = []
+    quats: list[np.ndarray] = []
     try:
-        lines = path.read_text().splitlines()
+        text = path.read_text()
     except (OSError, UnicodeDecodeError) as err:
         raise EvaluationError(f'{path}: cannot read TUM trajectory: {err}') from err
-    for lineno, line in enumerate(lines, start=1):
-        text = line.strip()
-        if not text or text.startswith('#'):
-            continue
-        parts = text.replace(',', ' ').split()
-        if len(parts) != 8:
-            raise EvaluationError(
-                f'{path}:{lineno}: expected 8 values "timestamp tx ty tz qx qy qz qw", '
-                f'got {len(parts)}')
+    for lineno, line in tum.pose_lines(text):
         try:
-            stamps.append(seconds_text_to_ns(parts[0]))
-            rows.append([float(p) for p in parts[1:]])
+            stamp, position, quat = tum.parse_line(line)
         except ValueError as err:
             raise EvaluationError(f'{path}:{lineno}: {err}') from err
-    if not rows:
+        stamps.append(stamp)
+        positions.append(position)
+        quats.append(quat)
+    if not stamps:
         raise EvaluationError(f'{path}: no poses in TUM trajectory')
-    data = np.asarray(rows)
-    quat_wxyz = data[:, [6, 3, 4, 5]]
-    return Trajectory(np.asarray(stamps, dtype=np.int64), data[:, :3], quat_wxyz,
-                      source=str(path))
+    return Trajectory(np.asarray(stamps, dtype=np.int64), np.asarray(positions),
+                      np.asarray(quats), source=str(path))
 
 
 def write_tum(path: Path | str, traj: Trajectory) -> Path:
     """Write TUM text via a temporary name, so a crash never leaves half a file."""
     path = Path(path)
-    tmp = path.with_name(f'.{path.name}.partial')
-    with tmp.open('w') as out:
-        out.write('# timestamp tx ty tz qx qy qz qw\n')
-        for stamp, p, q in zip(traj.stamps_ns, traj.positions_m, traj.quats_wxyz):
-            out.write(f'{ns_to_seconds_text(int(stamp))} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} '
-                      f'{q[1]:.9f} {q[2]:.9f} {q[3]:.9f} {q[0]:.9f}\n')
-    tmp.replace(path)
+    tum.write_tum(path, ((int(stamp), Pose(p, q)) for stamp, p, q in
+                         zip(traj.stamps_ns, traj.positions_m, traj.quats_wxyz)))
     return path
 
 
@@ -189,14 +178,11 @@ class TumWriter:
         except OSError as err:
             raise EvaluationError(f'{self.path}: cannot write the trajectory: '
                                   f'{err.strerror or err}') from err
-        self._file.write('# timestamp tx ty tz qx qy qz qw\n')
+        self._file.write(tum.HEADER + '\n')
 
     def write(self, stamp_ns: int, position_m: Iterable[float],
               quat_wxyz: Iterable[float]) -> None:
-        p = list(position_m)
-        q = list(quat_wxyz)
-        self._file.write(f'{ns_to_seconds_text(stamp_ns)} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} '
-                         f'{q[1]:.9f} {q[2]:.9f} {q[3]:.9f} {q[0]:.9f}\n')
+        self._file.write(tum.format_line(stamp_ns, position_m, quat_wxyz) + '\n')
         self._file.flush()
 
     def abort(self) -> None:

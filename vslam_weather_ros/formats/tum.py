@@ -23,10 +23,41 @@ POSES = ('base', 'left_optical')
 HEADER = '# timestamp tx ty tz qx qy qz qw'
 
 
-def pose_line(stamp_ns: int, pose: Pose) -> str:
-    x, y, z = (repr(float(v)) for v in pose.position)
-    w, qx, qy, qz = (repr(float(v)) for v in pose.quat_wxyz)
+def format_line(stamp_ns: int, position_m: Iterable[float], quat_wxyz: Iterable[float]) -> str:
+    """One TUM line; ``repr`` floats, so a pose reads back bit-identical (``%.9f`` would not)."""
+    x, y, z = (repr(float(v)) for v in position_m)
+    w, qx, qy, qz = (repr(float(v)) for v in quat_wxyz)
     return f'{ns_to_seconds_text(stamp_ns)} {x} {y} {z} {qx} {qy} {qz} {w}'
+
+
+def pose_line(stamp_ns: int, pose: Pose) -> str:
+    return format_line(stamp_ns, pose.position, pose.quat_wxyz)
+
+
+def parse_line(text: str) -> tuple[int, np.ndarray, np.ndarray]:
+    """(stamp ns, position, quaternion w-x-y-z) of one pose line (commas count as spaces).
+
+    Raises:
+        ValueError: not 8 fields, or a field that is not a number; the message says which.
+    """
+    fields = text.replace(',', ' ').split()
+    if len(fields) != 8:
+        raise ValueError(f'expected 8 values "timestamp tx ty tz qx qy qz qw", '
+                         f'got {len(fields)}')
+    try:
+        stamp = seconds_text_to_ns(fields[0])
+        values = [float(v) for v in fields[1:]]
+    except ValueError as err:
+        raise ValueError(f'not numeric ({err})') from err
+    return stamp, np.array(values[:3]), np.array([values[6], *values[3:6]])
+
+
+def pose_lines(text: str) -> Iterator[tuple[int, str]]:
+    """(line number, stripped line) of every line that is neither blank nor a ``#`` comment."""
+    for n, line in enumerate(text.splitlines(), start=1):
+        line = line.strip()
+        if line and not line.startswith('#'):
+            yield n, line
 
 
 def write_tum(path: str | os.PathLike[str], poses: Iterable[tuple[int, Pose]]) -> int:
@@ -50,16 +81,9 @@ def write_tum(path: str | os.PathLike[str], poses: Iterable[tuple[int, Pose]]) -
 def read_tum(path: str | os.PathLike[str]) -> Iterator[tuple[int, Pose]]:
     """Parse a TUM file back (stamps to integer ns, quaternions to w-x-y-z)."""
     path = Path(path)
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
-        line = line.strip()
-        if not line or line.startswith('#'):
-            continue
-        fields = line.split()
-        if len(fields) != 8:
-            raise SequenceError(f'{path}:{n}: expected 8 fields, got {len(fields)}')
+    for n, line in pose_lines(path.read_text()):
         try:
-            stamp = seconds_text_to_ns(fields[0])
-            values = [float(v) for v in fields[1:]]
+            stamp, position, quat = parse_line(line)
         except ValueError as err:
-            raise SequenceError(f'{path}:{n}: not numeric ({err})') from err
-        yield stamp, Pose(np.array(values[:3]), np.array([values[6], *values[3:6]]))
+            raise SequenceError(f'{path}:{n}: {err}') from err
+        yield stamp, Pose(position, quat)

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 from pathlib import Path
+import signal
+import subprocess
+import sys
 from test.helpers import differing_files, sequence_files
 
 import pytest
@@ -41,3 +44,33 @@ def test_two_camera_processes_write_the_same_bytes_as_one(tmp_path: Path, seq_id
 def test_a_camera_process_that_cannot_build_its_world_is_one_error() -> None:
     with pytest.raises(SceneError, match='camera process 0: .*nowhere'):
         CameraProcesses(SimConfig('nowhere', rig=RIG))
+
+
+_KILLED_MAIN = """
+import os, signal
+from dataclasses import replace
+from vslam_weather_ros.camera import StereoRig
+from vslam_weather_ros.sim.camera_workers import CameraProcesses
+from vslam_weather_ros.sim.simulator import Simulator, SimConfig
+
+if __name__ == '__main__':
+    config = SimConfig('urban', rig=StereoRig.paper(160, 120))
+    sim = Simulator(replace(config, render=False))
+    cameras = CameraProcesses(config)
+    for index in range(4):
+        cameras.submit(index, sim.state())
+    os.kill(os.getpid(), signal.SIGKILL)  # mid-frame: the cameras find their pipe closed
+"""
+
+
+def test_camera_processes_of_a_killed_main_process_exit_without_a_traceback(
+        tmp_path: Path) -> None:
+    """SIGKILL (the end of launch's escalation) leaves the camera processes a closed pipe to
+    answer into: they must end quietly, as after an EOF, not print a traceback each."""
+    script = tmp_path / 'killed_main.py'
+    script.write_text(_KILLED_MAIN)
+    # stderr stays open until the camera processes (which inherit it) have exited too.
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                            timeout=180, cwd=tmp_path)
+    assert result.returncode == -signal.SIGKILL
+    assert 'Traceback' not in result.stderr, result.stderr

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ast
 from pathlib import Path
+import re
 import shutil
 
 import pytest
@@ -94,8 +95,33 @@ def test_the_code_digest_follows_every_simulator_source_but_the_weather_table(
         with (copy / code_digest.WEATHER_TABLE_SOURCE).open('a') as table:
             table.write('\n# retuned\n')
         assert digest() == original
+        with (copy / code_digest.DIGEST_SOURCE).open('a') as table:
+            table.write('\n# a new render equivalence\n')
+        assert digest() == original
         with (copy / 'atmosphere.py').open('a') as renderer:
             renderer.write('\n# a comment counts too\n')
         assert digest() != original
     finally:
         code_digest.world_code_digest.cache_clear()
+
+
+def test_code_that_renders_as_an_earlier_digest_carries_that_digest(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    source = code_digest.source_digest()
+    monkeypatch.setattr(code_digest, 'RENDER_EQUIVALENT', {source: '0123456789abcdef'})
+    code_digest.world_code_digest.cache_clear()
+    try:
+        assert code_digest.world_code_digest() == '0123456789abcdef'
+        monkeypatch.setattr(code_digest, 'RENDER_EQUIVALENT', {})
+        code_digest.world_code_digest.cache_clear()
+        assert code_digest.world_code_digest() == source
+    finally:
+        code_digest.world_code_digest.cache_clear()
+
+
+def test_render_equivalences_point_at_first_digests_only() -> None:
+    """No chains: a digest that is itself mapped elsewhere would split one render in two."""
+    table = code_digest.RENDER_EQUIVALENT
+    assert not set(table.values()) & set(table), 'an equivalence points at a mapped digest'
+    hex16 = re.compile('[0-9a-f]{16}')
+    assert all(hex16.fullmatch(d) for pair in table.items() for d in pair), table

@@ -124,8 +124,10 @@ def _serve(conn: Connection, config: SimConfig, camera: int, png_level: int,
             depth_png = (png.encode_grey16(depth_to_png_mm(depth), png_level)
                          if write_depth else None)
             conn.send((index, rgb_png, depth_png))
-    except EOFError:
-        pass  # the main process went away: nothing left to do
+    except (EOFError, ConnectionError):
+        # The main process went away: EOF while we wait for a state, a broken pipe (or reset)
+        # when it was killed while we rendered.  Nothing is left to answer.
+        pass
     except Exception as err:  # noqa: BLE001
         conn.send(('error', f'camera process {camera}: {type(err).__name__}: {err}'))
     finally:

@@ -29,21 +29,50 @@ from vslam_weather_ros.weather import WeatherParams
 _SIM_SOURCES = Path(__file__).resolve().parent
 #: Left out of the code digest: its effect on a render is all in :func:`weather_code_digest`.
 WEATHER_TABLE_SOURCE = 'weather_model.py'
+#: Left out too: this module decides digests, not pixels, and it holds the table below, which
+#: must be able to grow without changing the digest it is keyed by.
+DIGEST_SOURCE = 'code_digest.py'
 #: What the renderer imports from ``weather_model`` besides the model (digested by value).
 RENDER_CONSTANTS = ('LEAF_COLOURS', 'DEFAULT_EXPOSURE_S')
 
+#: Source digests of simulator code that renders byte for byte what an earlier digest
+#: rendered -> that earlier digest, the one sequences, vocabularies and sweep rows carry.
+#: Why: every byte of ``sim/*.py`` counts (a comment too), so a change that draws nothing
+#: differently (an IPC fix in ``camera_workers.py``) made a ~9 h ORB-SLAM3 catalog stale.
+#: An entry is a claim; it needs the evidence beside it (frames of every world and weather
+#: compared byte for byte under both codes), and a change that moves any pixel gets none.
+#: Values are never keys (no chains): the digest of a render stays the first one it had.
+RENDER_EQUIVALENT: dict[str, str] = {
+    # 2026-12-25: the sources of world 24965f6e, with this module left out of its own digest.
+    '21fa5778b56fc2d2': '24965f6e60c80f87',
+    # 2026-12-25: camera_workers ends a camera process on a broken pipe as on EOF (a killed
+    # main process).  `generate` of all 36 ids, 3 frames at 800x600 in camera processes with
+    # depth, under 24965f6e's code and this one: 540 of 540 files byte for byte the same.
+    '4629583a970d54ba': '24965f6e60c80f87',
+}
 
-@functools.lru_cache(maxsize=1)
-def world_code_digest() -> str:
-    """16 hex digits over every ``sim/*.py`` but the weather table (path and bytes)."""
+
+def source_digest() -> str:
+    """16 hex digits over every ``sim/*.py`` but the weather table and this module."""
     root = _SIM_SOURCES.parent
     sha = hashlib.sha256()
     for path in sorted(_SIM_SOURCES.rglob('*.py')):
-        if path.parent == _SIM_SOURCES and path.name == WEATHER_TABLE_SOURCE:
+        if path.parent == _SIM_SOURCES and path.name in (WEATHER_TABLE_SOURCE, DIGEST_SOURCE):
             continue
         sha.update(str(path.relative_to(root)).encode())
         sha.update(path.read_bytes())
     return sha.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
+def world_code_digest() -> str:
+    """The digest of what the simulator's code renders.
+
+    That is :func:`source_digest`, or the earlier digest this code renders identically to
+    (:data:`RENDER_EQUIVALENT`).
+    """
+    source = source_digest()
+    return RENDER_EQUIVALENT.get(source, source)
 
 
 def weather_code_digest(weather: WeatherParams) -> str:

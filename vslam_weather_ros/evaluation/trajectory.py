@@ -18,7 +18,7 @@ from typing import Iterable, Sequence, TYPE_CHECKING
 
 import numpy as np
 
-from vslam_weather_ros.errors import EvaluationError, VslamWeatherError
+from vslam_weather_ros.errors import EvaluationError, SequenceError, VslamWeatherError
 from vslam_weather_ros.formats import tum
 from vslam_weather_ros.frames import matrix_to_quat, Pose, quat_normalize, quat_to_matrix
 from vslam_weather_ros.stamps import seconds_text_to_ns, stamp_to_ns
@@ -136,25 +136,17 @@ class Trajectory:
 def read_tum(path: Path | str) -> Trajectory:
     """TUM RGB-D format: ``timestamp tx ty tz qx qy qz qw`` per line (seconds; ``#`` comments)."""
     path = Path(path)
-    stamps: list[int] = []
-    positions: list[np.ndarray] = []
-    quats: list[np.ndarray] = []
     try:
-        text = path.read_text()
+        poses = list(tum.read_tum(path))
     except (OSError, UnicodeDecodeError) as err:
         raise EvaluationError(f'{path}: cannot read TUM trajectory: {err}') from err
-    for lineno, line in tum.pose_lines(text):
-        try:
-            stamp, position, quat = tum.parse_line(line)
-        except ValueError as err:
-            raise EvaluationError(f'{path}:{lineno}: {err}') from err
-        stamps.append(stamp)
-        positions.append(position)
-        quats.append(quat)
-    if not stamps:
+    except SequenceError as err:
+        raise EvaluationError(str(err)) from err
+    if not poses:
         raise EvaluationError(f'{path}: no poses in TUM trajectory')
-    return Trajectory(np.asarray(stamps, dtype=np.int64), np.asarray(positions),
-                      np.asarray(quats), source=str(path))
+    return Trajectory(np.array([stamp for stamp, _ in poses], dtype=np.int64),
+                      np.array([pose.position for _, pose in poses]),
+                      np.array([pose.quat_wxyz for _, pose in poses]), source=str(path))
 
 
 def write_tum(path: Path | str, traj: Trajectory) -> Path:

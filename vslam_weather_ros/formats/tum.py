@@ -30,10 +30,6 @@ def format_line(stamp_ns: int, position_m: Iterable[float], quat_wxyz: Iterable[
     return f'{ns_to_seconds_text(stamp_ns)} {x} {y} {z} {qx} {qy} {qz} {w}'
 
 
-def pose_line(stamp_ns: int, pose: Pose) -> str:
-    return format_line(stamp_ns, pose.position, pose.quat_wxyz)
-
-
 def parse_line(text: str) -> tuple[int, np.ndarray, np.ndarray]:
     """(stamp ns, position, quaternion w-x-y-z) of one pose line (commas count as spaces).
 
@@ -52,14 +48,6 @@ def parse_line(text: str) -> tuple[int, np.ndarray, np.ndarray]:
     return stamp, np.array(values[:3]), np.array([values[6], *values[3:6]])
 
 
-def pose_lines(text: str) -> Iterator[tuple[int, str]]:
-    """(line number, stripped line) of every line that is neither blank nor a ``#`` comment."""
-    for n, line in enumerate(text.splitlines(), start=1):
-        line = line.strip()
-        if line and not line.startswith('#'):
-            yield n, line
-
-
 def write_tum(path: str | os.PathLike[str], poses: Iterable[tuple[int, Pose]]) -> int:
     """Write to a temp name and rename: a crash never leaves a half file. Returns the count."""
     path = Path(path)
@@ -69,7 +57,7 @@ def write_tum(path: str | os.PathLike[str], poses: Iterable[tuple[int, Pose]]) -
         with open(tmp, 'w', newline='\n') as out:
             out.write(HEADER + '\n')
             for stamp_ns, pose in poses:
-                out.write(pose_line(stamp_ns, pose) + '\n')
+                out.write(format_line(stamp_ns, pose.position, pose.quat_wxyz) + '\n')
                 count += 1
         os.replace(tmp, path)
     finally:
@@ -81,7 +69,10 @@ def write_tum(path: str | os.PathLike[str], poses: Iterable[tuple[int, Pose]]) -
 def read_tum(path: str | os.PathLike[str]) -> Iterator[tuple[int, Pose]]:
     """Parse a TUM file back (stamps to integer ns, quaternions to w-x-y-z)."""
     path = Path(path)
-    for n, line in pose_lines(path.read_text()):
+    for n, line in enumerate(path.read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith('#'):
+            continue
         try:
             stamp, position, quat = parse_line(line)
         except ValueError as err:
